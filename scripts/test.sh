@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# test.sh - every test of ofpid, from a fresh machine: the README's test command and CI's.
+#
+# 1. installs the system packages the tests need (scripts/install-deps.sh)
+# 2. checks formatting, lints and the no_std build of the core
+# 3. runs the Rust unit, integration and end-to-end tests (cargo nextest if present, else cargo test)
+# Each step stops the run on failure; nothing is skipped.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+step() { printf '\n==== %s\n' "$*"; }
+
+step "system packages"
+bash scripts/install-deps.sh
+
+step "format and lints"
+cargo fmt --all -- --check
+cargo clippy --workspace --all-targets --quiet -- -D warnings
+
+step "ofpid-core builds without std (microcontroller drives)"
+cargo build -p ofpid-core --no-default-features --quiet
+
+step "Rust tests"
+cargo test --workspace --quiet
