@@ -1,0 +1,315 @@
+//! The `[can]` section of the shared TOML config: bus, drives and real-time settings.
+//!
+//! Parsed with serde (`deny_unknown_fields`), then validated once with [`CanConfig::resolve`],
+//! which returns the per-joint [`JointSetup`] the driver and the virtual drive are built from.
+//! Errors name the field, e.g. `can.joints[1].counts_per_rev: must be > 0`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::canopen::{self, objects, MapEntry, PdoLayout};
+use crate::scaling::JointScaling;
+
+/// `[can]`: the drives on the bus and how the driver runs them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanConfig {
+    /// Default interface (the `--iface` option overrides it).
+    #[serde(default)]
+    pub iface: Option<String>,
+    /// COB-ID of SYNC (CiA 301 default 0x080).
+    #[serde(default = "default_sync_id")]
+    pub sync_id: u16,
+    /// Feedback deadline inside the cycle, as a fraction of the period (0 < f < 1): feedback
+    /// that arrives later counts as missing for that cycle.
+    #[serde(default = "default_feedback_deadline")]
+    pub feedback_deadline: f64,
+    /// Cycles in a row without a joint's feedback before the watchdog stops the drives.
+    #[serde(default = "default_watchdog_cycles")]
+    pub watchdog_cycles: u32,
+    /// Lock-step mode: how long one cycle waits for feedback before it counts as missing [s].
+    #[serde(default = "default_lockstep_timeout")]
+    pub lockstep_timeout: f64,
+    /// How long the drives may take to reach "Operation enabled" at start [s].
+    #[serde(default = "default_startup_timeout")]
+    pub startup_timeout: f64,
+    /// Restart the interface after bus-off (needs CAP_NET_ADMIN and a real controller).
+    #[serde(default = "default_true")]
+    pub restart_on_bus_off: bool,
+    /// Real-time settings of the control thread.
+    #[serde(default)]
+    pub realtime: RealtimeConfig,
+    /// One entry per joint, in joint order (`[[can.joints]]`).
+    pub joints: Vec<JointConfig>,
+}
+
+/// `[can.realtime]`: scheduling of the control thread. Each setting degrades to a warning when
+/// the system does not permit it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealtimeConfig {
+    /// SCHED_FIFO priority (1..=99); none = normal scheduling.
+    #[serde(default)]
+    pub priority: Option<i32>,
+    /// CPU to pin the control thread to.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE) before the loop starts.
+    #[serde(default = "default_true")]
+    pub lock_memory: bool,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        RealtimeConfig { priority: None, cpu: None, lock_memory: true }
+    }
+}
+
+/// `[[can.joints]]`: one CiA 402 drive in cyclic synchronous torque mode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointConfig {
+    /// CANopen node id (1..=127).
+    pub node_id: u8,
+    /// Encoder counts per motor revolution (position actual 0x6064).
+    pub counts_per_rev: u32,
+    /// Gear ratio: motor revolutions per joint revolution (> 0).
+    #[serde(default = "default_gear_ratio")]
+    pub gear_ratio: f64,
+    /// Motor rated torque, object 0x6076 [N m]; target torque 0x6071 is in per mille of it.
+    pub rated_torque: f64,
+    /// COB-ID of the RPDO carrying controlword and target torque (default RPDO1 0x200 + node).
+    #[serde(default)]
+    pub rpdo_id: Option<u16>,
+    /// COB-ID of the TPDO carrying statusword and position actual (default TPDO1 0x180 + node).
+    #[serde(default)]
+    pub tpdo_id: Option<u16>,
+    /// RPDO mapping in CiA 301 format 0xIIIISSLL (default controlword, target torque).
+    #[serde(default = "default_rpdo_mapping")]
+    pub rpdo_mapping: Vec<u32>,
+    /// TPDO mapping in CiA 301 format 0xIIIISSLL (default statusword, position actual).
+    #[serde(default = "default_tpdo_mapping")]
+    pub tpdo_mapping: Vec<u32>,
+    /// Heartbeat consumer time [s]: the drive counts as lost when no heartbeat arrives for this
+    /// long. None = heartbeats are logged but not required.
+    #[serde(default)]
+    pub heartbeat_timeout: Option<f64>,
+}
+
+fn default_sync_id() -> u16 {
+    canopen::SYNC_ID
+}
+fn default_feedback_deadline() -> f64 {
+    0.6
+}
+fn default_watchdog_cycles() -> u32 {
+    3
+}
+fn default_lockstep_timeout() -> f64 {
+    0.25
+}
+fn default_startup_timeout() -> f64 {
+    5.0
+}
+fn default_true() -> bool {
+    true
+}
+fn default_gear_ratio() -> f64 {
+    1.0
+}
+fn default_rpdo_mapping() -> Vec<u32> {
+    vec![objects::CONTROLWORD.0, objects::TARGET_TORQUE.0]
+}
+fn default_tpdo_mapping() -> Vec<u32> {
+    vec![objects::STATUSWORD.0, objects::POSITION_ACTUAL.0]
+}
+
+/// A config value that was refused; `field` is its path, e.g. `can.joints[0].node_id`.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{field}: {reason}")]
+pub struct CanConfigError {
+    /// Path of the field.
+    pub field: String,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+fn err(field: impl Into<String>, reason: impl Into<String>) -> CanConfigError {
+    CanConfigError { field: field.into(), reason: reason.into() }
+}
+
+/// One joint's drive, validated and resolved to COB-IDs, PDO layouts and scaling.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointSetup {
+    /// CANopen node id.
+    pub node_id: u8,
+    /// COB-ID of the command RPDO.
+    pub rpdo_id: u16,
+    /// COB-ID of the feedback TPDO.
+    pub tpdo_id: u16,
+    /// Command RPDO layout.
+    pub rpdo: PdoLayout,
+    /// Feedback TPDO layout.
+    pub tpdo: PdoLayout,
+    /// Counts / per-mille scaling.
+    pub scaling: JointScaling,
+    /// Heartbeat consumer time [s].
+    pub heartbeat_timeout: Option<f64>,
+}
+
+impl CanConfig {
+    /// Validates the section for `joints` joints and a cycle of `period` seconds, and
+    /// resolves every drive.
+    pub fn resolve(&self, joints: usize, period: f64) -> Result<Vec<JointSetup>, CanConfigError> {
+        if self.joints.len() != joints {
+            return Err(err(
+                "can.joints",
+                format!("{} drives configured, the controller has {joints} joints", self.joints.len()),
+            ));
+        }
+        if !(period.is_finite() && period > 0.0) {
+            return Err(err("controller.sample_period", "must be finite and > 0"));
+        }
+        if self.sync_id > 0x7FF || self.sync_id == 0 {
+            return Err(err("can.sync_id", "must be an 11-bit COB-ID other than 0 (NMT)"));
+        }
+        if !(self.feedback_deadline > 0.0 && self.feedback_deadline < 1.0) {
+            return Err(err("can.feedback_deadline", "must be a fraction of the period in (0, 1)"));
+        }
+        if self.watchdog_cycles == 0 {
+            return Err(err("can.watchdog_cycles", "must be >= 1"));
+        }
+        for (name, v) in [("can.lockstep_timeout", self.lockstep_timeout), ("can.startup_timeout", self.startup_timeout)]
+        {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(err(name, "must be finite and > 0 s"));
+            }
+        }
+        if let Some(p) = self.realtime.priority {
+            if !(1..=99).contains(&p) {
+                return Err(err("can.realtime.priority", "SCHED_FIFO priority must be 1..=99"));
+            }
+        }
+        let mut out = Vec::with_capacity(joints);
+        for (i, j) in self.joints.iter().enumerate() {
+            let f = |name: &str| format!("can.joints[{i}].{name}");
+            if !(1..=127).contains(&j.node_id) {
+                return Err(err(f("node_id"), "must be 1..=127"));
+            }
+            if j.counts_per_rev == 0 {
+                return Err(err(f("counts_per_rev"), "must be > 0"));
+            }
+            if !(j.gear_ratio.is_finite() && j.gear_ratio > 0.0) {
+                return Err(err(f("gear_ratio"), "must be finite and > 0"));
+            }
+            if !(j.rated_torque.is_finite() && j.rated_torque > 0.0) {
+                return Err(err(f("rated_torque"), "must be finite and > 0 N m"));
+            }
+            if let Some(t) = j.heartbeat_timeout {
+                if !(t.is_finite() && t > 0.0) {
+                    return Err(err(f("heartbeat_timeout"), "must be finite and > 0 s"));
+                }
+            }
+            let rpdo_id = j.rpdo_id.unwrap_or(canopen::default_rpdo_id(1, j.node_id));
+            let tpdo_id = j.tpdo_id.unwrap_or(canopen::default_tpdo_id(1, j.node_id));
+            for (name, id) in [("rpdo_id", rpdo_id), ("tpdo_id", tpdo_id)] {
+                if id == 0 || id > 0x7FF || id == self.sync_id {
+                    return Err(err(f(name), format!("0x{id:03X} is not a usable 11-bit PDO COB-ID")));
+                }
+            }
+            let layout = |name: &str, raw: &[u32]| {
+                let entries: Vec<MapEntry> = raw.iter().map(|&r| MapEntry(r)).collect();
+                PdoLayout::new(&entries).map_err(|e| err(f(name), e.to_string()))
+            };
+            let rpdo = layout("rpdo_mapping", &j.rpdo_mapping)?;
+            rpdo.require(objects::CONTROLWORD, "controlword")
+                .and_then(|_| rpdo.require(objects::TARGET_TORQUE, "target torque"))
+                .map_err(|e| err(f("rpdo_mapping"), e.to_string()))?;
+            let tpdo = layout("tpdo_mapping", &j.tpdo_mapping)?;
+            tpdo.require(objects::STATUSWORD, "statusword")
+                .and_then(|_| tpdo.require(objects::POSITION_ACTUAL, "position actual"))
+                .map_err(|e| err(f("tpdo_mapping"), e.to_string()))?;
+            out.push(JointSetup {
+                node_id: j.node_id,
+                rpdo_id,
+                tpdo_id,
+                rpdo,
+                tpdo,
+                scaling: JointScaling::new(j.counts_per_rev, j.gear_ratio, j.rated_torque),
+                heartbeat_timeout: j.heartbeat_timeout,
+            });
+        }
+        // every COB-ID on the bus belongs to one purpose only
+        let mut ids: Vec<(u16, String)> = vec![(self.sync_id, "can.sync_id".into())];
+        for (i, s) in out.iter().enumerate() {
+            ids.push((s.rpdo_id, format!("can.joints[{i}].rpdo_id")));
+            ids.push((s.tpdo_id, format!("can.joints[{i}].tpdo_id")));
+            ids.push((canopen::EMCY_BASE + s.node_id as u16, format!("can.joints[{i}].node_id (EMCY)")));
+            ids.push((canopen::HEARTBEAT_BASE + s.node_id as u16, format!("can.joints[{i}].node_id (heartbeat)")));
+        }
+        for (k, (id, name)) in ids.iter().enumerate() {
+            if let Some((_, other)) = ids[..k].iter().find(|(o, _)| o == id) {
+                return Err(err(name.clone(), format!("COB-ID 0x{id:03X} is also used by {other}")));
+            }
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TWO: &str = r#"
+        [[joints]]
+        node_id = 1
+        counts_per_rev = 131072
+        gear_ratio = 100.0
+        rated_torque = 2.0
+        [[joints]]
+        node_id = 2
+        counts_per_rev = 131072
+        gear_ratio = 50.0
+        rated_torque = 0.5
+        tpdo_mapping = [0x60410010, 0x60640020, 0x60770010]
+    "#;
+
+    #[test]
+    fn defaults_follow_cia301() {
+        let c: CanConfig = toml::from_str(TWO).unwrap();
+        let s = c.resolve(2, 1e-3).unwrap();
+        assert_eq!((s[0].rpdo_id, s[0].tpdo_id), (0x201, 0x181));
+        assert_eq!((s[1].rpdo_id, s[1].tpdo_id), (0x202, 0x182));
+        assert_eq!(c.sync_id, 0x080);
+        assert_eq!(c.watchdog_cycles, 3);
+        assert_eq!(s[1].tpdo.len(), 8);
+        assert!((s[1].scaling.nm_per_permille - 0.025).abs() < 1e-15);
+    }
+
+    #[test]
+    fn errors_name_the_field() {
+        let c: CanConfig = toml::from_str(TWO).unwrap();
+        assert_eq!(c.resolve(3, 1e-3).unwrap_err().field, "can.joints");
+        let mut b = c.clone();
+        b.joints[1].counts_per_rev = 0;
+        assert_eq!(b.resolve(2, 1e-3).unwrap_err().to_string(), "can.joints[1].counts_per_rev: must be > 0");
+        let mut b = c.clone();
+        b.joints[0].rated_torque = f64::NAN;
+        assert_eq!(b.resolve(2, 1e-3).unwrap_err().field, "can.joints[0].rated_torque");
+        let mut b = c.clone();
+        b.joints[1].node_id = 1;
+        assert!(b.resolve(2, 1e-3).unwrap_err().field.starts_with("can.joints[1]"));
+        let mut b = c.clone();
+        b.joints[0].tpdo_mapping = vec![0x60410010];
+        let e = b.resolve(2, 1e-3).unwrap_err();
+        assert_eq!(e.field, "can.joints[0].tpdo_mapping");
+        assert!(e.reason.contains("0x6064"), "{e}");
+        let mut b = c.clone();
+        b.joints[0].rpdo_id = Some(0x080);
+        assert_eq!(b.resolve(2, 1e-3).unwrap_err().field, "can.joints[0].rpdo_id");
+        let mut b = c.clone();
+        b.feedback_deadline = 1.5;
+        assert_eq!(b.resolve(2, 1e-3).unwrap_err().field, "can.feedback_deadline");
+        let unknown = toml::from_str::<CanConfig>("bogus = 1\njoints = []");
+        assert!(unknown.unwrap_err().to_string().contains("bogus"));
+    }
+}

@@ -1,0 +1,25 @@
+//! `ofpid-can`: the ofpid regulator on CAN motor drives over Linux SocketCAN.
+//!
+//! Layers, each in its own module:
+//! - pure protocol codecs over `embedded_can` frames, no sockets: [`canopen`] (NMT, SYNC,
+//!   heartbeat, EMCY, PDO mappings), [`cia402`] (power state machine), [`scaling`] (counts,
+//!   per mille), [`errframe`] (SocketCAN error frames), and the [`protocol::DriveProtocol`]
+//!   contract with its CiA 402 implementation;
+//! - [`config`]: the `[can]` TOML section, validated once;
+//! - I/O and timing: [`transport`] (CAN_RAW socket with kernel filters), [`rt`] (absolute
+//!   deadlines, SCHED_FIFO, pinning, mlockall, stop signals);
+//! - [`driver`]: the real-time control loop, [`telemetry`]: its non-blocking log/CSV/summary
+//!   writer, [`virtual_drive`]: CiA 402 drives emulated on the bus with the simulated arm, and
+//!   [`sim`]: the same quantisation and delay for `ofpid simulate`.
+
+#![deny(missing_docs, missing_debug_implementations, unsafe_op_in_unsafe_fn)]
+
+pub mod canopen;
+pub mod cia402;
+pub mod config;
+pub mod errframe;
+pub mod protocol;
+pub mod scaling;
+
+pub use config::{CanConfig, CanConfigError, JointConfig, JointSetup, RealtimeConfig};
+pub use protocol::{Cia402Drive, DriveCommand, DriveEvent, DriveProtocol, DriveStatus};

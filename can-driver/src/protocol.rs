@@ -1,0 +1,254 @@
+//! The drive protocol contract, and its CiA 402 (cyclic synchronous torque) implementation.
+//!
+//! A [`DriveProtocol`] is the host's view of one joint's drive as pure encode/decode: it says
+//! which CAN IDs the drive sends (for kernel receive filters), turns received frames into
+//! [`DriveEvent`]s, and turns a [`DriveCommand`] into the frame to send this cycle. It never
+//! touches a socket or a clock, so other drive families (ODrive CANSimple, MIT-mode actuators,
+//! DBC-described drives) fit the same driver loop by implementing it.
+//!
+//! [`Cia402Drive`] implements it for CiA 402 over CANopen: NMT start, RPDO (controlword +
+//! target torque 0x6071), TPDO (statusword + position actual 0x6064), EMCY and heartbeat.
+
+use embedded_can::Frame;
+
+use crate::canopen::{self, objects, Emergency, NmtCommand, NmtState};
+use crate::cia402::{self, State};
+use crate::config::JointSetup;
+
+/// What one received frame told about a drive.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DriveEvent {
+    /// Cyclic feedback: joint position [rad], with the raw value and drive status word.
+    Feedback {
+        /// Joint position [rad].
+        position: f64,
+        /// Raw position actual [counts].
+        counts: i32,
+        /// Raw statusword (0 where the protocol has none).
+        status: u16,
+    },
+    /// Heartbeat or boot-up with the node's NMT state.
+    Heartbeat(NmtState),
+    /// Emergency message.
+    Emergency {
+        /// Error code.
+        code: u16,
+        /// Error register.
+        register: u8,
+    },
+}
+
+/// The drive's power state as the host sees it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DriveStatus {
+    /// Nothing received yet.
+    Unknown,
+    /// Not producing torque (not yet, or no longer, enabled).
+    Disabled,
+    /// Producing torque on command.
+    Enabled,
+    /// In fault; must not be driven.
+    Fault,
+}
+
+/// What the host wants from a drive this cycle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum DriveCommand {
+    /// Walk the power state machine towards "enabled", with zero torque.
+    Enable,
+    /// Apply this joint torque [N m] (zero if the drive is not enabled).
+    Torque(f64),
+    /// Zero torque and leave the enabled state.
+    Disable,
+}
+
+/// Host side of one joint's drive protocol (see the module docs).
+pub trait DriveProtocol {
+    /// The 11-bit CAN IDs this drive sends; the driver admits only these (and error frames).
+    fn receive_ids(&self) -> Vec<u16>;
+    /// Frames that put the drive into cyclic operation (e.g. NMT start), sent at start and
+    /// again while the drive does not answer.
+    fn start_frames<F: Frame>(&self) -> Vec<F>;
+    /// Decodes a received frame, updating the drive's state; `None` if it is not this
+    /// drive's.
+    fn on_frame<F: Frame>(&mut self, frame: &F) -> Option<DriveEvent>;
+    /// The frame to send this cycle for `command`, and the torque it carries after the
+    /// drive's quantisation [N m]. No heap allocation.
+    fn command<F: Frame>(&mut self, command: DriveCommand) -> (F, f64);
+    /// Current power state.
+    fn status(&self) -> DriveStatus;
+    /// True when `event` says the node restarted and needs its start frames again.
+    fn needs_restart(&self, event: &DriveEvent) -> bool;
+}
+
+/// A CiA 402 drive in cyclic synchronous torque mode, host side.
+#[derive(Clone, Copy, Debug)]
+pub struct Cia402Drive {
+    setup: JointSetup,
+    state: Option<State>,
+    last_cw: u16,
+    nmt: Option<NmtState>,
+}
+
+impl Cia402Drive {
+    /// A drive with the resolved joint setup; its state is unknown until its first TPDO.
+    pub fn new(setup: JointSetup) -> Cia402Drive {
+        Cia402Drive { setup, state: None, last_cw: cia402::controlword::DISABLE_VOLTAGE, nmt: None }
+    }
+
+    /// The joint setup.
+    pub fn setup(&self) -> &JointSetup {
+        &self.setup
+    }
+
+    /// The CiA 402 state from the last statusword.
+    pub fn state(&self) -> Option<State> {
+        self.state
+    }
+
+    /// The NMT state from the last heartbeat.
+    pub fn nmt_state(&self) -> Option<NmtState> {
+        self.nmt
+    }
+
+    /// Encodes an RPDO with `controlword` and `permille` target torque.
+    pub fn encode_rpdo<F: Frame>(&self, controlword: u16, permille: i16) -> F {
+        let mut buf = [0u8; 8];
+        self.setup.rpdo.put(&mut buf, objects::CONTROLWORD, controlword as u32);
+        self.setup.rpdo.put(&mut buf, objects::TARGET_TORQUE, permille as u16 as u32);
+        canopen::std_frame(self.setup.rpdo_id, &buf[..self.setup.rpdo.len()])
+    }
+}
+
+impl DriveProtocol for Cia402Drive {
+    fn receive_ids(&self) -> Vec<u16> {
+        let n = self.setup.node_id as u16;
+        vec![self.setup.tpdo_id, canopen::EMCY_BASE + n, canopen::HEARTBEAT_BASE + n]
+    }
+
+    fn start_frames<F: Frame>(&self) -> Vec<F> {
+        vec![NmtCommand::Start.encode(self.setup.node_id)]
+    }
+
+    fn on_frame<F: Frame>(&mut self, frame: &F) -> Option<DriveEvent> {
+        let id = canopen::std_id(frame)?;
+        if id == self.setup.tpdo_id {
+            let data = frame.data();
+            let status = self.setup.tpdo.get(data, objects::STATUSWORD)? as u16;
+            let counts = self.setup.tpdo.get(data, objects::POSITION_ACTUAL)? as i32;
+            self.state = State::from_statusword(status).or(self.state);
+            return Some(DriveEvent::Feedback { position: self.setup.scaling.counts_to_rad(counts), counts, status });
+        }
+        if let Some((node, state)) = canopen::decode_heartbeat(frame) {
+            if node == self.setup.node_id {
+                self.nmt = Some(state);
+                return Some(DriveEvent::Heartbeat(state));
+            }
+        }
+        if let Some(e) = Emergency::decode(frame) {
+            if e.node == self.setup.node_id {
+                return Some(DriveEvent::Emergency { code: e.code, register: e.register });
+            }
+        }
+        None
+    }
+
+    fn command<F: Frame>(&mut self, command: DriveCommand) -> (F, f64) {
+        use cia402::controlword::*;
+        let state = self.state.unwrap_or(State::SwitchOnDisabled);
+        let (cw, permille) = match command {
+            DriveCommand::Enable => (cia402::next_enable_controlword(state, self.last_cw), 0),
+            DriveCommand::Torque(tau) if state == State::OperationEnabled => {
+                (ENABLE_OPERATION, self.setup.scaling.torque_to_permille(tau))
+            }
+            // never drive a drive that is not enabled (fault, or it dropped out): hold it off
+            DriveCommand::Torque(_) => (DISABLE_VOLTAGE, 0),
+            DriveCommand::Disable => (cia402::disable_controlword(state), 0),
+        };
+        self.last_cw = cw;
+        (self.encode_rpdo(cw, permille), self.setup.scaling.permille_to_torque(permille))
+    }
+
+    fn status(&self) -> DriveStatus {
+        match self.state {
+            None => DriveStatus::Unknown,
+            Some(s) if s.is_fault() => DriveStatus::Fault,
+            Some(State::OperationEnabled) => DriveStatus::Enabled,
+            Some(_) => DriveStatus::Disabled,
+        }
+    }
+
+    fn needs_restart(&self, event: &DriveEvent) -> bool {
+        matches!(event, DriveEvent::Heartbeat(NmtState::BootUp | NmtState::PreOperational | NmtState::Stopped))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::CanConfig;
+    use embedded_can::StandardId;
+    use socketcan::CanFrame;
+
+    fn drive() -> Cia402Drive {
+        let c: CanConfig = toml::from_str(
+            "[[joints]]\nnode_id = 1\ncounts_per_rev = 131072\ngear_ratio = 100.0\nrated_torque = 2.0\n",
+        )
+        .unwrap();
+        Cia402Drive::new(c.resolve(1, 1e-3).unwrap()[0])
+    }
+
+    fn frame(id: u16, data: &[u8]) -> CanFrame {
+        CanFrame::new(StandardId::new(id).unwrap(), data).unwrap()
+    }
+
+    #[test]
+    fn rpdo_bytes_for_torque_and_enable() {
+        let mut d = drive();
+        // unknown state: shutdown first, zero torque
+        let (f, tau): (CanFrame, f64) = d.command(DriveCommand::Enable);
+        assert_eq!((canopen::std_id(&f), f.data()), (Some(0x201), &[0x06, 0x00, 0x00, 0x00][..]));
+        assert_eq!(tau, 0.0);
+        // TPDO 0x181: statusword 0x0237 (operation enabled), position 0x00320000 counts
+        let ev = d.on_frame(&frame(0x181, &[0x37, 0x02, 0x00, 0x00, 0x32, 0x00]));
+        assert_eq!(ev, Some(DriveEvent::Feedback { position: 3_276_800.0 / d.setup.scaling.counts_per_rad, counts: 0x0032_0000, status: 0x0237 }));
+        assert!((3_276_800.0 / d.setup.scaling.counts_per_rad - core::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        assert_eq!(d.status(), DriveStatus::Enabled);
+        // -12.34 N m = -62 per mille of 200 N m = 0xFFC2; controlword 0x000F
+        let (f, tau): (CanFrame, f64) = d.command(DriveCommand::Torque(-12.34));
+        assert_eq!(f.data(), &[0x0F, 0x00, 0xC2, 0xFF]);
+        assert!((tau + 12.4).abs() < 1e-12);
+        // 150 N m = 750 per mille = 0x02EE
+        let (f, _): (CanFrame, f64) = d.command(DriveCommand::Torque(150.0));
+        assert_eq!(f.data(), &[0x0F, 0x00, 0xEE, 0x02]);
+        // disable: quick stop from operation enabled
+        let (f, _): (CanFrame, f64) = d.command(DriveCommand::Disable);
+        assert_eq!(f.data(), &[0x02, 0x00, 0x00, 0x00]);
+    }
+
+    #[test]
+    fn fault_is_not_driven() {
+        let mut d = drive();
+        d.on_frame(&frame(0x181, &[0x18, 0x02, 0x10, 0x00, 0x00, 0x00]));
+        assert_eq!(d.status(), DriveStatus::Fault);
+        let (f, tau): (CanFrame, f64) = d.command(DriveCommand::Torque(50.0));
+        assert_eq!(f.data(), &[0x00, 0x00, 0x00, 0x00]);
+        assert_eq!(tau, 0.0);
+    }
+
+    #[test]
+    fn emcy_heartbeat_and_foreign_frames() {
+        let mut d = drive();
+        assert_eq!(d.on_frame(&frame(0x081, &[0x10, 0x23, 0x01, 0, 0, 0, 0, 0])), Some(DriveEvent::Emergency { code: 0x2310, register: 1 }));
+        let boot = d.on_frame(&frame(0x701, &[0x00])).unwrap();
+        assert_eq!(boot, DriveEvent::Heartbeat(NmtState::BootUp));
+        assert!(d.needs_restart(&boot));
+        assert_eq!(d.on_frame(&frame(0x702, &[0x05])), None);
+        assert_eq!(d.on_frame(&frame(0x182, &[0x37, 0x02, 0, 0, 0, 0])), None);
+        // a short TPDO is not feedback
+        assert_eq!(d.on_frame(&frame(0x181, &[0x37, 0x02])), None);
+        assert_eq!(d.receive_ids(), vec![0x181, 0x081, 0x701]);
+        let start: Vec<CanFrame> = d.start_frames();
+        assert_eq!(start[0].data(), &[0x01, 0x01]);
+    }
+}
