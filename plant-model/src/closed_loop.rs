@@ -1,0 +1,250 @@
+//! The sampled closed loop: regulator, robot, sensor and actuator, one sample at a time.
+//!
+//! At sample `k` (time `t_k = k T`):
+//! 1. the sensor measures `q_k` (noise, quantisation);
+//! 2. the regulator computes `tau_k = reg.step(q_measured)`;
+//! 3. the actuator shapes and delays it into the applied torque;
+//! 4. the robot integrates over `T` with the applied torque held (zero-order hold).
+//!
+//! [`ClosedLoop::step`] does that once without heap allocation; [`simulate`] runs a whole
+//! [`SimSettings::duration`] and returns the [`Trace`] (one [`Sample`] per period from
+//! `t = 0` to `t = duration` inclusive) and its [`Metrics`].
+
+use crate::actuator::{Actuator, ActuatorConfig};
+use crate::error::{finite, positive, SimError};
+use crate::metrics::Metrics;
+use crate::plant::Plant;
+use crate::robot::{PlantState, RobotSim, DEFAULT_SUBSTEP};
+use crate::sensor::{Sensor, SensorConfig};
+use crate::Vector;
+use ofpid_core::{Regulator, RegulatorConfig};
+use serde::{Deserialize, Serialize};
+use std::io::{self, Write};
+
+/// Run settings (`[simulation]` in TOML); all fields optional.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimSettings<const N: usize> {
+    /// Simulated time (s); default 10.
+    #[serde(default = "default_duration")]
+    pub duration: f64,
+    /// Initial joint positions (rad); default 0 (the arm hanging down).
+    #[serde(default = "Vector::zeros")]
+    pub initial_q: Vector<N>,
+    /// Initial joint velocities (rad/s); default 0.
+    #[serde(default = "Vector::zeros")]
+    pub initial_dq: Vector<N>,
+    /// Maximum RK4 substep inside each sampling period (s); default 10 us.
+    #[serde(default = "default_substep")]
+    pub substep: f64,
+}
+
+fn default_duration() -> f64 {
+    10.0
+}
+
+fn default_substep() -> f64 {
+    DEFAULT_SUBSTEP
+}
+
+impl<const N: usize> Default for SimSettings<N> {
+    fn default() -> Self {
+        Self { duration: 10.0, initial_q: Vector::zeros(), initial_dq: Vector::zeros(), substep: DEFAULT_SUBSTEP }
+    }
+}
+
+impl<const N: usize> SimSettings<N> {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), ofpid_core::ConfigError> {
+        positive("duration", None, self.duration)?;
+        finite("initial_q", self.initial_q.as_slice())?;
+        finite("initial_dq", self.initial_dq.as_slice())?;
+        positive("substep", None, self.substep)
+    }
+
+    /// The initial plant state.
+    pub fn initial_state(&self) -> PlantState<N> {
+        PlantState { q: self.initial_q, dq: self.initial_dq }
+    }
+}
+
+/// What happened at one sample `t_k`, before the robot moves on to `t_{k+1}`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample<const N: usize> {
+    /// Time `t_k` (s).
+    pub t: f64,
+    /// True joint positions (rad).
+    pub q: Vector<N>,
+    /// Measured joint positions given to the regulator (rad).
+    pub q_measured: Vector<N>,
+    /// True joint velocities (rad/s).
+    pub dq: Vector<N>,
+    /// Regulator setpoint `q_d` (rad).
+    pub setpoint: Vector<N>,
+    /// Torque commanded by the regulator (N m).
+    pub tau: Vector<N>,
+    /// Torque applied to the robot over `[t_k, t_{k+1})` after the actuator (N m).
+    pub tau_applied: Vector<N>,
+}
+
+impl<const N: usize> Sample<N> {
+    /// Position error `q - q_d` (rad), the paper's `dq` (eq. 11).
+    pub fn error(&self) -> Vector<N> {
+        self.q - self.setpoint
+    }
+}
+
+/// Every sample of a run, from `t = 0`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Trace<const N: usize> {
+    /// Samples in time order, one per sampling period.
+    pub samples: Vec<Sample<N>>,
+}
+
+impl<const N: usize> Trace<N> {
+    /// Sampling period of the run (s), from the first two samples (0 if fewer).
+    pub fn period(&self) -> f64 {
+        match self.samples.as_slice() {
+            [a, b, ..] => b.t - a.t,
+            _ => 0.0,
+        }
+    }
+
+    /// Writes the trace as CSV: `t,q1..qN,tau1..tauN` (rad, N m), then `q_meas1..N`
+    /// (rad), `dq1..N` (rad/s), `tau_applied1..N` (N m) and `e1..N = q - q_d` (rad).
+    pub fn write_csv<W: Write>(&self, mut w: W) -> io::Result<()> {
+        let mut header = String::from("t");
+        for name in ["q", "tau", "q_meas", "dq", "tau_applied", "e"] {
+            for j in 1..=N {
+                header.push_str(&format!(",{name}{j}"));
+            }
+        }
+        writeln!(w, "{header}")?;
+        for s in &self.samples {
+            write!(w, "{}", s.t)?;
+            for v in [s.q, s.tau, s.q_measured, s.dq, s.tau_applied, s.error()] {
+                for x in v.iter() {
+                    write!(w, ",{x}")?;
+                }
+            }
+            writeln!(w)?;
+        }
+        w.flush()
+    }
+}
+
+/// The result of [`simulate`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimResult<const N: usize> {
+    /// Every sample.
+    pub trace: Trace<N>,
+    /// Figures of merit of the trace.
+    pub metrics: Metrics<N>,
+}
+
+/// Regulator, robot, sensor and actuator wired into a sampled loop.
+#[derive(Debug, Clone)]
+pub struct ClosedLoop<P, const N: usize> {
+    regulator: Regulator<N>,
+    robot: RobotSim<P, N>,
+    sensor: Sensor<N>,
+    actuator: Actuator<N>,
+    k: u64,
+}
+
+impl<P: Plant<N>, const N: usize> ClosedLoop<P, N> {
+    /// Wires the given parts; the loop's time starts at 0.
+    pub fn new(regulator: Regulator<N>, robot: RobotSim<P, N>, sensor: Sensor<N>, actuator: Actuator<N>) -> Self {
+        Self { regulator, robot, sensor, actuator, k: 0 }
+    }
+
+    /// Builds and validates every part from its settings; errors name section and field.
+    pub fn from_config(
+        controller: &RegulatorConfig<N>,
+        plant: P,
+        sensor: &SensorConfig,
+        actuator: &ActuatorConfig<N>,
+        settings: &SimSettings<N>,
+    ) -> Result<Self, SimError> {
+        let regulator = Regulator::new(*controller).map_err(SimError::config("controller"))?;
+        let sensor = Sensor::new(*sensor).map_err(SimError::config("sensor"))?;
+        let actuator = Actuator::new(*actuator).map_err(SimError::config("actuator"))?;
+        settings.validate().map_err(SimError::config("simulation"))?;
+        let robot = RobotSim::new(plant, settings.initial_state())?.with_substep(settings.substep)?;
+        Ok(Self::new(regulator, robot, sensor, actuator))
+    }
+
+    /// Sampling period `T` (s).
+    pub fn period(&self) -> f64 {
+        self.regulator.config().sample_period
+    }
+
+    /// Time of the next sample (s).
+    pub fn time(&self) -> f64 {
+        self.k as f64 * self.period()
+    }
+
+    /// The regulator.
+    pub fn regulator(&self) -> &Regulator<N> {
+        &self.regulator
+    }
+    /// The regulator, e.g. to change the setpoint or gains between samples.
+    pub fn regulator_mut(&mut self) -> &mut Regulator<N> {
+        &mut self.regulator
+    }
+    /// The robot simulator.
+    pub fn robot(&self) -> &RobotSim<P, N> {
+        &self.robot
+    }
+    /// The robot simulator, e.g. for the brake.
+    pub fn robot_mut(&mut self) -> &mut RobotSim<P, N> {
+        &mut self.robot
+    }
+    /// The sensor.
+    pub fn sensor(&self) -> &Sensor<N> {
+        &self.sensor
+    }
+    /// The actuator.
+    pub fn actuator(&self) -> &Actuator<N> {
+        &self.actuator
+    }
+
+    /// One sample: measure, regulate, actuate, then integrate the robot over `T`.
+    /// Returns what happened at the sample's time. No heap allocation.
+    pub fn step(&mut self) -> Result<Sample<N>, SimError> {
+        let x = self.robot.state();
+        let q_measured = self.sensor.measure(&x.q);
+        let setpoint = self.regulator.config().setpoint;
+        let tau = self.regulator.step(&q_measured)?;
+        let tau_applied = self.actuator.apply(&tau);
+        let t = self.time();
+        self.robot.advance(&tau_applied, self.period())?;
+        self.k += 1;
+        Ok(Sample { t, q: x.q, q_measured, dq: x.dq, setpoint, tau, tau_applied })
+    }
+
+    /// Runs `samples` samples and collects them.
+    pub fn run(&mut self, samples: usize) -> Result<Trace<N>, SimError> {
+        let mut trace = Trace { samples: Vec::with_capacity(samples) };
+        for _ in 0..samples {
+            trace.samples.push(self.step()?);
+        }
+        Ok(trace)
+    }
+}
+
+/// Simulates the closed loop for `settings.duration` and returns the trace (samples at
+/// `0, T, ..., duration`) and its metrics.
+pub fn simulate<P: Plant<N>, const N: usize>(
+    controller: &RegulatorConfig<N>,
+    plant: P,
+    sensor: &SensorConfig,
+    actuator: &ActuatorConfig<N>,
+    settings: &SimSettings<N>,
+) -> Result<SimResult<N>, SimError> {
+    let mut cl = ClosedLoop::from_config(controller, plant, sensor, actuator, settings)?;
+    let samples = (settings.duration / cl.period()).round() as usize + 1;
+    let trace = cl.run(samples)?;
+    let metrics = Metrics::of(&trace);
+    Ok(SimResult { trace, metrics })
+}

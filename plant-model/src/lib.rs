@@ -1,0 +1,47 @@
+//! `ofpid-plant`: robot models and the closed loop for the ofpid regulator.
+//!
+//! * [`Plant`]: the rigid-body contract of an `N`-joint robot (`M`, `C`, `G`, `U`, `D`,
+//!   Coulomb levels), and [`TwoLinkArm`], the paper's example arm with Table I
+//!   ([`ArmParams`]) as defaults.
+//! * [`RobotSim`]: fixed-step RK4 with substeps (10 us by default) under a torque held over
+//!   each step, Coulomb friction with exact stiction, and a brake. [`ArmSim`] is the arm's.
+//! * [`Sensor`] (seeded uniform noise, encoder quantisation) and [`Actuator`] (torque
+//!   quantisation, delay in samples).
+//! * [`ClosedLoop`] and [`simulate`]: regulator + robot + sensor + actuator, sample by sample,
+//!   giving a [`Trace`] and its [`Metrics`].
+//!
+//! Units throughout: rad, rad/s, N m, s.
+
+pub mod actuator;
+pub mod arm;
+pub mod closed_loop;
+pub mod error;
+pub mod metrics;
+pub mod plant;
+pub mod robot;
+pub mod sensor;
+
+pub use actuator::{Actuator, ActuatorConfig};
+pub use arm::{ArmParams, TwoLinkArm};
+pub use closed_loop::{simulate, ClosedLoop, Sample, SimResult, SimSettings, Trace};
+pub use error::SimError;
+pub use metrics::Metrics;
+pub use plant::{Coulomb, Plant};
+pub use robot::{PlantState, RobotSim, DEFAULT_SUBSTEP};
+pub use sensor::{Sensor, SensorConfig};
+
+pub use ofpid_core::Vector;
+
+/// An `N` x `N` matrix (kg m^2 for inertia, N m s for damping).
+pub type Matrix<const N: usize> = nalgebra::SMatrix<f64, N, N>;
+
+/// The paper's two-link arm being integrated.
+pub type ArmSim = RobotSim<TwoLinkArm, 2>;
+
+impl ArmSim {
+    /// An arm simulator from parameters (validated) and an initial state.
+    pub fn from_params(params: ArmParams, state: PlantState<2>) -> Result<Self, SimError> {
+        let arm = TwoLinkArm::new(params).map_err(SimError::config("plant"))?;
+        RobotSim::new(arm, state)
+    }
+}
