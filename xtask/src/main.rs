@@ -1,0 +1,160 @@
+//! `cargo xtask`: project automation (alias in `.cargo/config.toml`).
+//!
+//! ```text
+//! cargo xtask fmu [--joints N] [--out DIR] [--debug]
+//! ```
+//!
+//! Builds the FMU shared libraries (`fmu/controller`, `fmu/arm2`) in release mode, writes
+//! each `modelDescription.xml` from the Rust variable tables (`ofpid_fmu`), and packs
+//!
+//! - `DIR/OfpidController.fmu` (the controller for `N` joints, default 2),
+//! - `DIR/OfpidArm2.fmu` (the paper's two-link arm),
+//!
+//! with `DIR` defaulting to `target/fmu/`. Each FMU is also left unpacked in `DIR/<id>/`
+//! (`modelDescription.xml`, `binaries/linux64/<id>.so`) for tools that load the library
+//! directly. Files are written to a temporary name and renamed, so a concurrent reader never
+//! sees half a file.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+struct Options {
+    joints: usize,
+    out: Option<PathBuf>,
+    release: bool,
+}
+
+const USAGE: &str = "usage: cargo xtask fmu [--joints N] [--out DIR] [--debug]";
+
+fn parse(args: &[String]) -> Result<Options, String> {
+    let mut o = Options { joints: 2, out: None, release: true };
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--joints" => {
+                let v = it.next().ok_or("--joints needs a value")?;
+                o.joints = v.parse().map_err(|_| format!("--joints: '{v}' is not a number"))?;
+                if !(1..=64).contains(&o.joints) {
+                    return Err(format!("--joints: {} is out of range 1..=64", o.joints));
+                }
+            }
+            "--out" => o.out = Some(PathBuf::from(it.next().ok_or("--out needs a directory")?)),
+            "--debug" => o.release = false,
+            other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
+        }
+    }
+    Ok(o)
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace").to_path_buf()
+}
+
+fn target_dir(root: &Path) -> PathBuf {
+    std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root.join("target"))
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    let dir = path.parent().ok_or("path has no parent")?;
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let tmp = dir.join(format!(".{}.tmp{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("file"), std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+struct Fmu {
+    package: &'static str,
+    id: String,
+    xml: String,
+    env: Vec<(&'static str, String)>,
+}
+
+fn build(root: &Path, fmu: &Fmu, release: bool) -> Result<PathBuf, String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(root).args(["build", "-p", fmu.package]);
+    if release {
+        cmd.arg("--release");
+    }
+    for (k, v) in &fmu.env {
+        cmd.env(k, v);
+    }
+    let status = cmd.status().map_err(|e| format!("cannot run cargo: {e}"))?;
+    if !status.success() {
+        return Err(format!("cargo build -p {} failed", fmu.package));
+    }
+    let lib = target_dir(root).join(if release { "release" } else { "debug" }).join(format!("lib{}.so", fmu.id));
+    if lib.exists() {
+        Ok(lib)
+    } else {
+        Err(format!("{} was not produced", lib.display()))
+    }
+}
+
+fn package(out: &Path, fmu: &Fmu, lib: &Path) -> Result<PathBuf, String> {
+    let so = std::fs::read(lib).map_err(|e| format!("{}: {e}", lib.display()))?;
+    let unpacked = out.join(&fmu.id);
+    let so_name = format!("binaries/linux64/{}.so", fmu.id);
+    write_atomic(&unpacked.join("modelDescription.xml"), fmu.xml.as_bytes())?;
+    write_atomic(&unpacked.join(&so_name), &so)?;
+
+    let mut buf = std::io::Cursor::new(Vec::new());
+    {
+        let mut z = zip::ZipWriter::new(&mut buf);
+        let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+        let err = |e: zip::result::ZipError| format!("zip: {e}");
+        z.start_file("modelDescription.xml", opts).map_err(err)?;
+        z.write_all(fmu.xml.as_bytes()).map_err(|e| e.to_string())?;
+        z.add_directory("binaries/", opts).map_err(err)?;
+        z.add_directory("binaries/linux64/", opts).map_err(err)?;
+        z.start_file(so_name.as_str(), opts.unix_permissions(0o755)).map_err(err)?;
+        z.write_all(&so).map_err(|e| e.to_string())?;
+        z.finish().map_err(err)?;
+    }
+    let path = out.join(format!("{}.fmu", fmu.id));
+    write_atomic(&path, buf.get_ref())?;
+    Ok(path)
+}
+
+fn fmu(o: &Options) -> Result<(), String> {
+    let root = workspace_root();
+    let out = o.out.clone().unwrap_or_else(|| target_dir(&root).join("fmu"));
+    let n = o.joints;
+    let fmus = [
+        Fmu {
+            package: "ofpid-fmu-controller",
+            id: ofpid_fmu::controller::MODEL_IDENTIFIER.into(),
+            xml: ofpid_fmu::description::model_description(&ofpid_fmu::controller::info(n), &ofpid_fmu::controller::variables(n)),
+            env: vec![("OFPID_FMU_JOINTS", n.to_string())],
+        },
+        Fmu {
+            package: "ofpid-fmu-arm2",
+            id: ofpid_fmu::arm::MODEL_IDENTIFIER.into(),
+            xml: ofpid_fmu::description::model_description(&ofpid_fmu::arm::info(), &ofpid_fmu::arm::variables()),
+            env: vec![],
+        },
+    ];
+    for f in &fmus {
+        let lib = build(&root, f, o.release)?;
+        let path = package(&out, f, &lib)?;
+        println!("{}", path.display());
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let result = match args.first().map(String::as_str) {
+        Some("fmu") => parse(&args[1..]).and_then(|o| fmu(&o)),
+        _ => Err(USAGE.into()),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("xtask: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
