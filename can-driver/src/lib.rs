@@ -17,9 +17,15 @@
 pub mod canopen;
 pub mod cia402;
 pub mod config;
+pub mod driver;
 pub mod errframe;
 pub mod protocol;
+pub mod rt;
 pub mod scaling;
+pub mod sim;
+pub mod telemetry;
+pub mod transport;
+pub mod virtual_drive;
 
 pub use config::{CanConfig, CanConfigError, JointConfig, JointSetup, RealtimeConfig};
 pub use protocol::{Cia402Drive, DriveCommand, DriveEvent, DriveProtocol, DriveStatus};

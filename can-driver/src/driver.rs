@@ -1,0 +1,459 @@
+//! The control loop: one regulator step per SYNC cycle over CiA 402 drives.
+//!
+//! Each cycle ([`Driver::cycle`]):
+//! 1. drain frames that arrived since the last cycle (late feedback, heartbeats, EMCY, error
+//!    frames: they update drive state but are not this cycle's feedback);
+//! 2. send SYNC;
+//! 3. collect every joint's TPDO until the feedback deadline inside the cycle (real-time
+//!    mode) or until all have arrived or the lock-step timeout passed (`--lockstep`);
+//! 4. safety: drive faults, drives that left "Operation enabled", heartbeat loss, and the
+//!    watchdog (a joint without feedback for `watchdog_cycles` cycles) all move the loop to
+//!    *stopping*: zero torque and disable on every drive, in this same cycle;
+//! 5. one [`Regulator::step`] with the measured positions (only when every joint reported;
+//!    otherwise the previous torque is held until the watchdog trips), and the torque RPDOs.
+//!
+//! Before the first running cycle the loop *starts*: NMT start, then the CiA 402 state
+//! machine walked one transition per cycle with zero torque. The first cycle whose feedback
+//! shows every drive enabled is sample k = 0, t = 0.
+//!
+//! The cycle does no heap allocation, takes no lock and does no I/O besides the CAN socket
+//! (telemetry goes through a bounded channel with `try_send`); `tests/vcan_alloc.rs` proves
+//! it with a counting allocator. [`run`] paces cycles with absolute deadlines.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use ofpid_core::{Regulator, Vector};
+use socketcan::CanFrame;
+
+use crate::canopen;
+use crate::config::{CanConfig, CanConfigError, JointSetup};
+use crate::errframe::BusError;
+use crate::protocol::{Cia402Drive, DriveCommand, DriveEvent, DriveProtocol, DriveStatus};
+use crate::rt::{monotonic_ns, realtime_ns, sleep_until};
+use crate::telemetry::{CycleRecord, Direction, Event, Record, TelemetrySender};
+use crate::transport::Transport;
+
+/// Timing and safety settings of the loop, resolved from the config.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DriverSettings {
+    /// Cycle period [ns] (the regulator's sample period).
+    pub period_ns: u64,
+    /// Wait for each cycle's feedback (with `lockstep_timeout_ns`) instead of a deadline.
+    pub lockstep: bool,
+    /// Feedback deadline after SYNC in real-time mode [ns].
+    pub feedback_deadline_ns: u64,
+    /// Feedback wait in lock-step mode [ns].
+    pub lockstep_timeout_ns: u64,
+    /// Cycles without feedback before the watchdog trips.
+    pub watchdog_cycles: u32,
+    /// Cycles the drives may take to become enabled.
+    pub startup_cycles: u64,
+    /// Running samples to do (`None` = until stopped).
+    pub samples: Option<u64>,
+    /// COB-ID of SYNC.
+    pub sync_id: u16,
+    /// Cycles spent disabling the drives at the end, at most.
+    pub stop_cycles: u32,
+}
+
+impl DriverSettings {
+    /// From the `[can]` section, the sample period [s], the lock-step flag and an optional
+    /// running duration [s] (samples at 0, T, ..., duration, as `ofpid simulate` writes them).
+    pub fn new(can: &CanConfig, period: f64, lockstep: bool, duration: Option<f64>) -> Result<Self, CanConfigError> {
+        if let Some(d) = duration {
+            if !(d.is_finite() && d >= 0.0) {
+                return Err(CanConfigError { field: "--duration".into(), reason: "must be finite and >= 0 s".into() });
+            }
+        }
+        let ns = |s: f64| (s * 1e9).round() as u64;
+        Ok(DriverSettings {
+            period_ns: ns(period),
+            lockstep,
+            feedback_deadline_ns: ns(period * can.feedback_deadline),
+            lockstep_timeout_ns: ns(can.lockstep_timeout),
+            watchdog_cycles: can.watchdog_cycles,
+            startup_cycles: (can.startup_timeout / period).ceil() as u64,
+            samples: duration.map(|d| (d / period).round() as u64 + 1),
+            sync_id: can.sync_id,
+            stop_cycles: can.watchdog_cycles.max(20),
+        })
+    }
+}
+
+/// Why the loop ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Outcome {
+    /// The requested duration was run.
+    Completed,
+    /// SIGINT / SIGTERM.
+    Stopped,
+    /// A joint's feedback was missing for the watchdog's number of cycles.
+    Watchdog {
+        /// joint index (0-based)
+        joint: usize,
+    },
+    /// A drive reported a fault.
+    Fault {
+        /// joint index
+        joint: usize,
+    },
+    /// A drive left "Operation enabled" on its own.
+    Dropped {
+        /// joint index
+        joint: usize,
+    },
+    /// A joint's heartbeat stopped.
+    HeartbeatLost {
+        /// joint index
+        joint: usize,
+    },
+    /// A drive never became enabled.
+    StartupTimeout {
+        /// joint index
+        joint: usize,
+    },
+    /// The CAN socket failed.
+    Io,
+}
+
+impl Outcome {
+    /// True for a run that ended as asked (duration reached or stop signal).
+    pub fn is_ok(&self) -> bool {
+        matches!(self, Outcome::Completed | Outcome::Stopped)
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    Starting,
+    Running,
+    Stopping { reason: Outcome, cycles: u32 },
+    Done(Outcome),
+}
+
+/// The driver: drives, regulator, transport and loop state.
+#[derive(Debug)]
+pub struct Driver<T: Transport, const N: usize> {
+    transport: T,
+    drives: [Cia402Drive; N],
+    regulator: Regulator<N>,
+    settings: DriverSettings,
+    heartbeat_timeout_ns: [Option<u64>; N],
+    telemetry: TelemetrySender<N>,
+    phase: Phase,
+    cycle: u64,
+    k: u64,
+    missing: [u32; N],
+    status: [u16; N],
+    seen: [bool; N],
+    last_heartbeat_ns: [u64; N],
+    tau: Vector<N>,
+    last_start_ns: u64,
+    running_since_ns: u64,
+    // this cycle's feedback
+    fresh: [bool; N],
+    q: [f64; N],
+}
+
+impl<T: Transport, const N: usize> Driver<T, N> {
+    /// Builds the driver over `transport` (already filtered to [`receive_ids`]) for drives
+    /// `joints`, running `regulator`.
+    pub fn new(
+        transport: T,
+        joints: &[JointSetup],
+        regulator: Regulator<N>,
+        settings: DriverSettings,
+        telemetry: TelemetrySender<N>,
+    ) -> Result<Self, CanConfigError> {
+        if joints.len() != N {
+            return Err(CanConfigError {
+                field: "can.joints".into(),
+                reason: format!("{} drives for {N} joints", joints.len()),
+            });
+        }
+        let drives = core::array::from_fn(|j| Cia402Drive::new(joints[j]));
+        let heartbeat_timeout_ns = core::array::from_fn(|j| joints[j].heartbeat_timeout.map(|t| (t * 1e9) as u64));
+        Ok(Driver {
+            transport,
+            drives,
+            regulator,
+            settings,
+            heartbeat_timeout_ns,
+            telemetry,
+            phase: Phase::Starting,
+            cycle: 0,
+            k: 0,
+            missing: [0; N],
+            status: [0; N],
+            seen: [false; N],
+            last_heartbeat_ns: [0; N],
+            tau: Vector::zeros(),
+            last_start_ns: 0,
+            running_since_ns: 0,
+            fresh: [false; N],
+            q: [0.0; N],
+        })
+    }
+
+    /// The regulator.
+    pub fn regulator(&self) -> &Regulator<N> {
+        &self.regulator
+    }
+
+    /// The drives' host-side state.
+    pub fn drives(&self) -> &[Cia402Drive; N] {
+        &self.drives
+    }
+
+    /// Running samples done so far.
+    pub fn samples(&self) -> u64 {
+        self.k
+    }
+
+    /// The outcome, once the loop is done.
+    pub fn outcome(&self) -> Option<Outcome> {
+        match self.phase {
+            Phase::Done(o) => Some(o),
+            _ => None,
+        }
+    }
+
+    fn event(&self, event: Event) {
+        self.telemetry.emit(Record::Event { cycle: self.cycle, event });
+    }
+
+    fn send(&mut self, frame: &CanFrame) -> bool {
+        let ok = self.transport.send(frame).is_ok();
+        if ok {
+            self.telemetry.emit(Record::Frame { wall_ns: realtime_ns(), dir: Direction::Tx, frame: *frame });
+        } else {
+            self.event(Event::SendFailed { id: canopen::std_id(frame).unwrap_or(0) });
+        }
+        ok
+    }
+
+    fn handle(&mut self, frame: &CanFrame, now: u64, current: bool) {
+        self.telemetry.emit(Record::Frame { wall_ns: realtime_ns(), dir: Direction::Rx, frame: *frame });
+        if let CanFrame::Error(e) = frame {
+            let data: &libc::can_frame = frame.as_ref();
+            self.event(Event::BusError(BusError::decode(e.error_bits(), &data.data)));
+            return;
+        }
+        for j in 0..N {
+            let Some(ev) = self.drives[j].on_frame(frame) else { continue };
+            match ev {
+                DriveEvent::Feedback { position, status, .. } => {
+                    self.seen[j] = true;
+                    if status != self.status[j] {
+                        self.status[j] = status;
+                        self.event(Event::DriveState { joint: j, status });
+                    }
+                    if current && !self.fresh[j] {
+                        self.fresh[j] = true;
+                        self.q[j] = position;
+                    }
+                }
+                DriveEvent::Heartbeat(state) => {
+                    self.last_heartbeat_ns[j] = now;
+                    if self.drives[j].nmt_state() != Some(state) || self.drives[j].needs_restart(&ev) {
+                        self.event(Event::Heartbeat { joint: j, state });
+                    }
+                    if self.phase == Phase::Starting && self.drives[j].needs_restart(&ev) {
+                        self.start_node(j);
+                    }
+                }
+                DriveEvent::Emergency { code, register } => self.event(Event::Emergency { joint: j, code, register }),
+            }
+            break;
+        }
+    }
+
+    fn start_node(&mut self, j: usize) {
+        for f in self.drives[j].start_frames::<CanFrame>() {
+            self.send(&f);
+        }
+        self.event(Event::NmtStart { joint: j });
+    }
+
+    fn collect(&mut self, until_ns: u64, current: bool) -> bool {
+        loop {
+            if current && self.fresh.iter().all(|&f| f) {
+                return true;
+            }
+            match self.transport.recv(until_ns) {
+                Ok(Some(f)) => self.handle(&f, monotonic_ns(), current),
+                Ok(None) => return true,
+                Err(_) => return false,
+            }
+        }
+    }
+
+    fn command_all(&mut self, command: impl Fn(usize) -> DriveCommand) {
+        for j in 0..N {
+            let (frame, _) = self.drives[j].command::<CanFrame>(command(j));
+            self.send(&frame);
+        }
+    }
+
+    fn stop(&mut self, reason: Outcome, event: Option<Event>) {
+        if let Some(e) = event {
+            self.event(e);
+        }
+        self.phase = Phase::Stopping { reason, cycles: 0 };
+    }
+
+    /// One control cycle started at CLOCK_MONOTONIC `start_ns`; `late` marks a start past
+    /// its deadline, `stop_requested` a pending SIGINT/SIGTERM. Returns the outcome once the
+    /// loop is done. No heap allocation.
+    pub fn cycle(&mut self, start_ns: u64, late: bool, stop_requested: bool) -> Option<Outcome> {
+        if let Phase::Done(o) = self.phase {
+            return Some(o);
+        }
+        let period_ns = if self.cycle == 0 { 0 } else { start_ns.saturating_sub(self.last_start_ns) };
+        self.last_start_ns = start_ns;
+        self.fresh = [false; N];
+        // 1. what arrived since the last cycle
+        if !self.collect(0, false) {
+            self.phase = Phase::Done(Outcome::Io);
+            return Some(Outcome::Io);
+        }
+        if self.cycle == 0 {
+            for j in 0..N {
+                self.start_node(j);
+            }
+        } else if self.phase == Phase::Starting && self.cycle % 500 == 0 {
+            for j in 0..N {
+                if !self.seen[j] {
+                    self.start_node(j);
+                }
+            }
+        }
+        // 2. SYNC
+        let sync = canopen::encode_sync::<CanFrame>(self.settings.sync_id);
+        self.send(&sync);
+        let sync_ns = monotonic_ns();
+        // 3. feedback
+        let until = if self.settings.lockstep {
+            sync_ns + self.settings.lockstep_timeout_ns
+        } else {
+            start_ns + self.settings.feedback_deadline_ns
+        };
+        if !self.collect(until, true) {
+            self.phase = Phase::Done(Outcome::Io);
+            return Some(Outcome::Io);
+        }
+        let all_fresh = self.fresh.iter().all(|&f| f);
+        let latency_ns = all_fresh.then(|| monotonic_ns() - sync_ns);
+        let mut running_k = None;
+
+        if self.phase == Phase::Starting {
+            if stop_requested {
+                self.stop(Outcome::Stopped, Some(Event::StopRequested));
+            } else if all_fresh && self.drives.iter().all(|d| d.status() == DriveStatus::Enabled) {
+                self.phase = Phase::Running;
+                self.running_since_ns = start_ns;
+                self.event(Event::AllEnabled);
+            } else if self.cycle >= self.settings.startup_cycles {
+                let joint = (0..N).find(|&j| self.drives[j].status() != DriveStatus::Enabled).unwrap_or(0);
+                let status = self.status[joint];
+                self.stop(Outcome::StartupTimeout { joint }, Some(Event::StartupTimeout { joint, status }));
+            } else {
+                self.command_all(|_| DriveCommand::Enable);
+            }
+        }
+
+        if self.phase == Phase::Running {
+            // 4. safety
+            for j in 0..N {
+                self.missing[j] = if self.fresh[j] { 0 } else { self.missing[j] + 1 };
+            }
+            let now = monotonic_ns();
+            if stop_requested {
+                self.stop(Outcome::Stopped, Some(Event::StopRequested));
+            } else if let Some(j) = (0..N).find(|&j| self.drives[j].status() == DriveStatus::Fault) {
+                self.stop(Outcome::Fault { joint: j }, Some(Event::DriveFault { joint: j, status: self.status[j] }));
+            } else if let Some(j) = (0..N).find(|&j| self.drives[j].status() != DriveStatus::Enabled) {
+                self.stop(Outcome::Dropped { joint: j }, Some(Event::DriveDropped { joint: j, status: self.status[j] }));
+            } else if let Some(j) = (0..N).find(|&j| self.missing[j] >= self.settings.watchdog_cycles) {
+                let cycles = self.missing[j];
+                self.stop(Outcome::Watchdog { joint: j }, Some(Event::Watchdog { joint: j, cycles }));
+            } else if let Some(j) = (0..N).find(|&j| {
+                self.heartbeat_timeout_ns[j]
+                    .is_some_and(|t| now.saturating_sub(self.last_heartbeat_ns[j].max(self.running_since_ns)) > t)
+            }) {
+                self.stop(Outcome::HeartbeatLost { joint: j }, Some(Event::HeartbeatLost { joint: j }));
+            } else if self.settings.samples.is_some_and(|n| self.k >= n) {
+                self.stop(Outcome::Completed, Some(Event::Finished { cycles: self.k }));
+            } else {
+                // 5. regulate
+                if all_fresh {
+                    let q = Vector::<N>::from(self.q);
+                    if let Ok(tau) = self.regulator.step(&q) {
+                        self.tau = tau;
+                    }
+                    running_k = Some(self.k);
+                    self.k += 1;
+                }
+                let tau = self.tau;
+                self.command_all(|j| DriveCommand::Torque(tau[j]));
+            }
+        }
+
+        if let Phase::Stopping { reason, cycles } = self.phase {
+            self.tau = Vector::zeros();
+            self.command_all(|_| DriveCommand::Disable);
+            // done when every drive that still answers reports a state without torque
+            let off = (0..N).all(|j| !self.fresh[j] || !self.drives[j].state().is_some_and(|s| s.is_powered()));
+            if (off && cycles > 0) || cycles + 1 >= self.settings.stop_cycles {
+                // one more SYNC so that the drives take over the last (zero torque) RPDO
+                self.send(&sync);
+                self.event(Event::DrivesDisabled);
+                self.phase = Phase::Done(reason);
+            } else {
+                self.phase = Phase::Stopping { reason, cycles: cycles + 1 };
+            }
+        }
+
+        let rec = CycleRecord {
+            k: running_k,
+            t: running_k.map_or(0.0, |k| k as f64 * self.regulator.config().sample_period),
+            q: self.q,
+            tau: self.tau.into(),
+            period_ns,
+            latency_ns,
+            late,
+        };
+        self.telemetry.emit(Record::Cycle(rec));
+        self.cycle += 1;
+        self.outcome()
+    }
+
+}
+
+/// The CAN IDs the driver must receive for `joints` (kernel filter list).
+pub fn receive_ids(joints: &[JointSetup]) -> Vec<u16> {
+    joints.iter().flat_map(|j| Cia402Drive::new(*j).receive_ids()).collect()
+}
+
+/// Runs cycles at absolute deadlines (`clock_nanosleep` TIMER_ABSTIME) until the driver is
+/// done. `stop` is the SIGINT/SIGTERM flag. In lock-step mode a stall does not make the loop
+/// catch up with a burst of cycles: the schedule restarts from now.
+pub fn run<T: Transport, const N: usize>(driver: &mut Driver<T, N>, stop: &AtomicBool) -> Outcome {
+    let s = driver.settings;
+    let slack = s.period_ns - s.feedback_deadline_ns;
+    let mut next = monotonic_ns();
+    loop {
+        sleep_until(next, stop);
+        let start = monotonic_ns();
+        let late = !s.lockstep && start > next + slack;
+        if let Some(outcome) = driver.cycle(start, late, stop.load(Ordering::Relaxed)) {
+            return outcome;
+        }
+        next += s.period_ns;
+        let now = monotonic_ns();
+        if now > next + s.period_ns {
+            // a stall of more than a period: skip the lost slots instead of bursting
+            next += (now - next) / s.period_ns * s.period_ns;
+        }
+    }
+}

@@ -1,0 +1,494 @@
+//! Telemetry from the control loop: plain `Copy` records sent through a bounded crossbeam
+//! channel with `try_send` (a full channel drops the record and counts it; the loop never
+//! blocks), and a writer thread that turns them into
+//! - a candump log (`(sec.usec) iface ID#DATA`, the format `candump -l` writes and
+//!   `canplayer` reads) of every frame sent and received,
+//! - a CSV `t,q1..qN,tau1..tauN` per control cycle (same header as `ofpid simulate`),
+//! - human-readable events on stderr, and
+//! - a [`Summary`] of period jitter, feedback latency (p50, p99, max) and missed deadlines.
+
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+use socketcan::CanFrame;
+
+use crate::canopen::NmtState;
+use crate::errframe::BusError;
+
+/// Direction of a logged frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Direction {
+    /// Sent by this process.
+    Tx,
+    /// Received.
+    Rx,
+}
+
+/// One control cycle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleRecord<const N: usize> {
+    /// Running sample index (`None` while starting or stopping: not a CSV row).
+    pub k: Option<u64>,
+    /// Time of the sample `k T` [s].
+    pub t: f64,
+    /// Measured joint positions [rad].
+    pub q: [f64; N],
+    /// Commanded joint torques [N m] (after the torque limit, before quantisation).
+    pub tau: [f64; N],
+    /// Time since the previous cycle started [ns] (0 for the first).
+    pub period_ns: u64,
+    /// SYNC sent to the last joint's feedback [ns]; `None` if some feedback was missing.
+    pub latency_ns: Option<u64>,
+    /// The cycle started later than its deadline allows (real-time mode only).
+    pub late: bool,
+}
+
+/// Something that happened, for the log and the summary.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Event {
+    /// NMT start sent to a joint's node.
+    NmtStart {
+        /// joint index (0-based)
+        joint: usize,
+    },
+    /// A joint's drive reported a new statusword state.
+    DriveState {
+        /// joint index
+        joint: usize,
+        /// statusword
+        status: u16,
+    },
+    /// Every drive is operation-enabled: t = 0.
+    AllEnabled,
+    /// A heartbeat with a new NMT state.
+    Heartbeat {
+        /// joint index
+        joint: usize,
+        /// NMT state
+        state: NmtState,
+    },
+    /// An EMCY message.
+    Emergency {
+        /// joint index
+        joint: usize,
+        /// error code
+        code: u16,
+        /// error register
+        register: u8,
+    },
+    /// The watchdog tripped: a joint's feedback was missing for `cycles` cycles.
+    Watchdog {
+        /// joint index
+        joint: usize,
+        /// cycles without feedback
+        cycles: u32,
+    },
+    /// A drive is in fault: it is not driven.
+    DriveFault {
+        /// joint index
+        joint: usize,
+        /// statusword
+        status: u16,
+    },
+    /// A drive left "Operation enabled" on its own.
+    DriveDropped {
+        /// joint index
+        joint: usize,
+        /// statusword
+        status: u16,
+    },
+    /// No heartbeat within the consumer time.
+    HeartbeatLost {
+        /// joint index
+        joint: usize,
+    },
+    /// A drive did not become enabled within the startup timeout.
+    StartupTimeout {
+        /// joint index
+        joint: usize,
+        /// last statusword (0 if none)
+        status: u16,
+    },
+    /// An error frame.
+    BusError(BusError),
+    /// A frame could not be sent (transmit queue full).
+    SendFailed {
+        /// CAN ID
+        id: u16,
+    },
+    /// SIGINT / SIGTERM received.
+    StopRequested,
+    /// Zero torque sent and every drive disabled (or silent).
+    DrivesDisabled,
+    /// The run ended after `cycles` control cycles.
+    Finished {
+        /// running cycles
+        cycles: u64,
+    },
+}
+
+/// A telemetry record.
+#[derive(Clone, Copy, Debug)]
+pub enum Record<const N: usize> {
+    /// A frame sent or received, at CLOCK_REALTIME `wall_ns`.
+    Frame {
+        /// wall-clock time [ns since epoch]
+        wall_ns: u64,
+        /// sent or received
+        dir: Direction,
+        /// the frame
+        frame: CanFrame,
+    },
+    /// A control cycle.
+    Cycle(CycleRecord<N>),
+    /// An event in cycle `cycle` (count of all cycles since start).
+    Event {
+        /// cycle count
+        cycle: u64,
+        /// what happened
+        event: Event,
+    },
+}
+
+/// The loop's end of the channel. `emit` never blocks and never allocates.
+#[derive(Debug, Clone)]
+pub struct TelemetrySender<const N: usize> {
+    tx: Sender<Record<N>>,
+    drops: Arc<AtomicU64>,
+}
+
+impl<const N: usize> TelemetrySender<N> {
+    /// Sends a record, or counts it as dropped if the channel is full or closed.
+    pub fn emit(&self, r: Record<N>) {
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = self.tx.try_send(r) {
+            self.drops.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Records dropped so far.
+    pub fn drops(&self) -> u64 {
+        self.drops.load(Ordering::Relaxed)
+    }
+
+    /// A sender whose records go nowhere but are counted (for tests and `--check`).
+    pub fn sink(capacity: usize) -> (TelemetrySender<N>, Receiver<Record<N>>) {
+        let (tx, rx) = crossbeam_channel::bounded(capacity);
+        (TelemetrySender { tx, drops: Arc::new(AtomicU64::new(0)) }, rx)
+    }
+}
+
+/// Where the writer writes.
+#[derive(Clone, Debug, Default)]
+pub struct TelemetryOptions {
+    /// Interface name for the candump log.
+    pub iface: String,
+    /// candump-format log of every frame.
+    pub log: Option<PathBuf>,
+    /// CSV of the control cycles.
+    pub csv: Option<PathBuf>,
+    /// Nominal period [s] (for jitter).
+    pub period: f64,
+    /// Print events on stderr as they come.
+    pub print_events: bool,
+    /// Try `ip link`-style restart of the interface on bus-off (netlink; needs privileges).
+    pub restart_on_bus_off: bool,
+}
+
+/// p50 / p99 / max of a set of durations [s].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Stats {
+    /// Number of values.
+    pub count: usize,
+    /// Median [s].
+    pub p50: f64,
+    /// 99th percentile [s].
+    pub p99: f64,
+    /// Maximum [s].
+    pub max: f64,
+}
+
+impl Stats {
+    /// Statistics of `values` (sorted in place) [s].
+    pub fn of(values: &mut [f64]) -> Stats {
+        if values.is_empty() {
+            return Stats::default();
+        }
+        values.sort_by(f64::total_cmp);
+        let at = |p: f64| values[((values.len() - 1) as f64 * p).round() as usize];
+        Stats { count: values.len(), p50: at(0.5), p99: at(0.99), max: values[values.len() - 1] }
+    }
+}
+
+/// What the writer saw over a run.
+#[derive(Clone, Debug, Default)]
+pub struct Summary {
+    /// Cycles recorded (all phases).
+    pub cycles: u64,
+    /// Running cycles (CSV rows).
+    pub samples: u64,
+    /// |period - T| [s].
+    pub jitter: Stats,
+    /// SYNC to last feedback [s].
+    pub latency: Stats,
+    /// Cycles whose start was late (real-time mode).
+    pub late_cycles: u64,
+    /// Cycles with some feedback missing.
+    pub missing_feedback: u64,
+    /// Frames logged.
+    pub frames: u64,
+    /// Records the loop had to drop (channel full).
+    pub dropped: u64,
+    /// Events, as printed.
+    pub events: Vec<String>,
+}
+
+impl std::fmt::Display for Summary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let us = |s: f64| s * 1e6;
+        writeln!(f, "cycles {} (running {}), frames {}, telemetry drops {}", self.cycles, self.samples, self.frames, self.dropped)?;
+        writeln!(
+            f,
+            "period jitter |dT|: p50 {:.1} us, p99 {:.1} us, max {:.1} us; late cycles {}",
+            us(self.jitter.p50),
+            us(self.jitter.p99),
+            us(self.jitter.max),
+            self.late_cycles
+        )?;
+        write!(
+            f,
+            "feedback latency (SYNC -> last TPDO): p50 {:.1} us, p99 {:.1} us, max {:.1} us; cycles with missing feedback {}",
+            us(self.latency.p50),
+            us(self.latency.p99),
+            us(self.latency.max),
+            self.missing_feedback
+        )
+    }
+}
+
+/// Formats a frame as candump does: `123#11223344`, `12345678#..` for extended IDs, `123#R`
+/// for remote frames, `20000040#...` for error frames.
+pub fn candump_frame(frame: &CanFrame, out: &mut String) {
+    use std::fmt::Write as _;
+    let raw: &libc::can_frame = frame.as_ref();
+    let id = raw.can_id;
+    let len = (raw.can_dlc as usize).min(8);
+    if id & libc::CAN_ERR_FLAG != 0 {
+        let _ = write!(out, "{:08X}#", id & (libc::CAN_ERR_MASK | libc::CAN_ERR_FLAG));
+    } else if id & libc::CAN_EFF_FLAG != 0 {
+        let _ = write!(out, "{:08X}#", id & libc::CAN_EFF_MASK);
+    } else {
+        let _ = write!(out, "{:03X}#", id & libc::CAN_SFF_MASK);
+    }
+    if id & libc::CAN_RTR_FLAG != 0 {
+        out.push('R');
+        return;
+    }
+    for b in &raw.data[..len] {
+        let _ = write!(out, "{b:02X}");
+    }
+}
+
+/// Human text of an event.
+pub fn describe(event: &Event) -> String {
+    let j = |joint: &usize| joint + 1;
+    match event {
+        Event::NmtStart { joint } => format!("NMT start sent to joint {}", j(joint)),
+        Event::DriveState { joint, status } => format!(
+            "joint {}: statusword 0x{status:04X} ({:?})",
+            j(joint),
+            crate::cia402::State::from_statusword(*status)
+        ),
+        Event::AllEnabled => "all drives operation enabled: t = 0".into(),
+        Event::Heartbeat { joint, state } => format!("joint {}: heartbeat {state:?}", j(joint)),
+        Event::Emergency { joint, code, register } => {
+            format!("joint {}: EMCY code 0x{code:04X}, error register 0x{register:02X}", j(joint))
+        }
+        Event::Watchdog { joint, cycles } => format!(
+            "watchdog: joint {} feedback missing for {cycles} cycles; zero torque, drives disabled",
+            j(joint)
+        ),
+        Event::DriveFault { joint, status } => format!(
+            "joint {}: drive in fault (statusword 0x{status:04X}); not driven, all drives stopped",
+            j(joint)
+        ),
+        Event::DriveDropped { joint, status } => {
+            format!("joint {}: drive left operation enabled (statusword 0x{status:04X}); stopping", j(joint))
+        }
+        Event::HeartbeatLost { joint } => format!("joint {}: heartbeat lost; stopping", j(joint)),
+        Event::StartupTimeout { joint, status } => format!(
+            "joint {}: not operation enabled within the startup timeout (last statusword 0x{status:04X})",
+            j(joint)
+        ),
+        Event::BusError(e) if e.is_bus_off() => "BUS-OFF: the CAN controller stopped sending".into(),
+        Event::BusError(e) => {
+            let frame = socketcan::CanErrorFrame::new_error(e.class, &[0, e.controller, 0, 0, 0, 0, e.tx_errors.unwrap_or(0), e.rx_errors.unwrap_or(0)]);
+            match frame {
+                Ok(f) => format!("bus error: {}", socketcan::CanError::from(f)),
+                Err(_) => format!("bus error class 0x{:X}", e.class),
+            }
+        }
+        Event::SendFailed { id } => format!("could not send frame 0x{id:03X} (transmit queue full)"),
+        Event::StopRequested => "stop requested (signal): zero torque, disabling drives".into(),
+        Event::DrivesDisabled => "drives disabled".into(),
+        Event::Finished { cycles } => format!("finished after {cycles} control cycles"),
+    }
+}
+
+/// Starts the writer thread; it runs until every sender is dropped, then returns the
+/// summary. The channel holds `capacity` records.
+pub fn spawn_writer<const N: usize>(
+    opts: TelemetryOptions,
+    capacity: usize,
+) -> io::Result<(TelemetrySender<N>, JoinHandle<io::Result<Summary>>)> {
+    let open = |p: &Option<PathBuf>| -> io::Result<Option<BufWriter<File>>> {
+        p.as_ref()
+            .map(|p| {
+                File::create(p)
+                    .map(BufWriter::new)
+                    .map_err(|e| io::Error::new(e.kind(), format!("{}: {e}", p.display())))
+            })
+            .transpose()
+    };
+    let log = open(&opts.log)?;
+    let mut csv = open(&opts.csv)?;
+    if let Some(w) = csv.as_mut() {
+        let mut h = String::from("t");
+        for name in ["q", "tau"] {
+            for j in 1..=N {
+                h.push_str(&format!(",{name}{j}"));
+            }
+        }
+        writeln!(w, "{h}")?;
+    }
+    let (sender, rx) = TelemetrySender::sink(capacity);
+    let drops = sender.drops.clone();
+    let handle = std::thread::Builder::new()
+        .name("ofpid-telemetry".into())
+        .spawn(move || write_all(rx, opts, log, csv, drops))?;
+    Ok((sender, handle))
+}
+
+fn write_all<const N: usize>(
+    rx: Receiver<Record<N>>,
+    opts: TelemetryOptions,
+    mut log: Option<BufWriter<File>>,
+    mut csv: Option<BufWriter<File>>,
+    drops: Arc<AtomicU64>,
+) -> io::Result<Summary> {
+    let mut s = Summary::default();
+    let (mut jitter, mut latency) = (Vec::new(), Vec::new());
+    let mut line = String::new();
+    for r in rx.iter() {
+        match r {
+            Record::Frame { wall_ns, frame, .. } => {
+                s.frames += 1;
+                if let Some(w) = log.as_mut() {
+                    line.clear();
+                    candump_frame(&frame, &mut line);
+                    writeln!(w, "({}.{:06}) {} {}", wall_ns / 1_000_000_000, (wall_ns % 1_000_000_000) / 1000, opts.iface, line)?;
+                }
+            }
+            Record::Cycle(c) => {
+                s.cycles += 1;
+                if c.period_ns > 0 {
+                    jitter.push((c.period_ns as f64 * 1e-9 - opts.period).abs());
+                }
+                match c.latency_ns {
+                    Some(l) => latency.push(l as f64 * 1e-9),
+                    None => s.missing_feedback += 1,
+                }
+                s.late_cycles += c.late as u64;
+                if c.k.is_some() {
+                    s.samples += 1;
+                    if let Some(w) = csv.as_mut() {
+                        write!(w, "{}", c.t)?;
+                        for v in c.q.iter().chain(c.tau.iter()) {
+                            write!(w, ",{v}")?;
+                        }
+                        writeln!(w)?;
+                    }
+                }
+            }
+            Record::Event { cycle, event } => {
+                let text = describe(&event);
+                if opts.print_events {
+                    eprintln!("ofpid drive [cycle {cycle}]: {text}");
+                }
+                if let Event::BusError(e) = event {
+                    if e.is_bus_off() && opts.restart_on_bus_off {
+                        let msg = restart_interface(&opts.iface);
+                        if opts.print_events {
+                            eprintln!("ofpid drive: {msg}");
+                        }
+                        s.events.push(msg);
+                    }
+                }
+                s.events.push(text);
+            }
+        }
+    }
+    for w in [log.as_mut(), csv.as_mut()].into_iter().flatten() {
+        w.flush()?;
+    }
+    s.jitter = Stats::of(&mut jitter);
+    s.latency = Stats::of(&mut latency);
+    s.dropped = drops.load(Ordering::Relaxed);
+    Ok(s)
+}
+
+/// Restarts a CAN interface after bus-off through netlink (`ip link set IFACE type can
+/// restart`); returns what happened.
+fn restart_interface(iface: &str) -> String {
+    match socketcan::CanInterface::open(iface).and_then(|i| i.restart().map_err(Into::into)) {
+        Ok(()) => format!("{iface}: restarted after bus-off"),
+        Err(e) => format!("{iface}: restart after bus-off not possible: {e}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use embedded_can::{ExtendedId, Frame, StandardId};
+
+    #[test]
+    fn candump_format() {
+        let mut s = String::new();
+        let f = CanFrame::new(StandardId::new(0x181).unwrap(), &[0x37, 0x02, 0xAB]).unwrap();
+        candump_frame(&f, &mut s);
+        assert_eq!(s, "181#3702AB");
+        s.clear();
+        candump_frame(&CanFrame::new(StandardId::new(0x80).unwrap(), &[]).unwrap(), &mut s);
+        assert_eq!(s, "080#");
+        s.clear();
+        candump_frame(&CanFrame::new(ExtendedId::new(0x1ABCDE).unwrap(), &[1]).unwrap(), &mut s);
+        assert_eq!(s, "001ABCDE#01");
+        s.clear();
+        candump_frame(&CanFrame::new_remote(StandardId::new(0x7FF).unwrap(), 0).unwrap(), &mut s);
+        assert_eq!(s, "7FF#R");
+    }
+
+    #[test]
+    fn stats_percentiles() {
+        let mut v: Vec<f64> = (1..=100).map(|i| i as f64).collect();
+        let s = Stats::of(&mut v);
+        assert_eq!((s.count, s.max), (100, 100.0));
+        assert!((s.p50 - 51.0).abs() <= 1.0 && (s.p99 - 99.0).abs() <= 1.0);
+        assert_eq!(Stats::of(&mut []), Stats::default());
+    }
+
+    #[test]
+    fn full_channel_counts_drops() {
+        let (tx, rx) = TelemetrySender::<2>::sink(1);
+        tx.emit(Record::Event { cycle: 0, event: Event::AllEnabled });
+        tx.emit(Record::Event { cycle: 1, event: Event::AllEnabled });
+        assert_eq!(tx.drops(), 1);
+        drop(rx);
+        tx.emit(Record::Event { cycle: 2, event: Event::AllEnabled });
+        assert_eq!(tx.drops(), 2);
+    }
+}
