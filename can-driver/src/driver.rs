@@ -240,6 +240,7 @@ impl<T: Transport, const N: usize> Driver<T, N> {
             return;
         }
         for j in 0..N {
+            let prev_nmt = self.drives[j].nmt_state();
             let Some(ev) = self.drives[j].on_frame(frame) else { continue };
             match ev {
                 DriveEvent::Feedback { position, status, .. } => {
@@ -255,7 +256,7 @@ impl<T: Transport, const N: usize> Driver<T, N> {
                 }
                 DriveEvent::Heartbeat(state) => {
                     self.last_heartbeat_ns[j] = now;
-                    if self.drives[j].nmt_state() != Some(state) || self.drives[j].needs_restart(&ev) {
+                    if prev_nmt != Some(state) {
                         self.event(Event::Heartbeat { joint: j, state });
                     }
                     if self.phase == Phase::Starting && self.drives[j].needs_restart(&ev) {

@@ -179,7 +179,7 @@ impl DriveProtocol for Cia402Drive {
     }
 
     fn needs_restart(&self, event: &DriveEvent) -> bool {
-        matches!(event, DriveEvent::Heartbeat(NmtState::BootUp | NmtState::PreOperational | NmtState::Stopped))
+        matches!(event, DriveEvent::Heartbeat(NmtState::BootUp))
     }
 }
 

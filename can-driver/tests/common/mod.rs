@@ -1,0 +1,160 @@
+//! Shared pieces of the vcan integration tests: the example config, a required CAN
+//! interface (a missing one FAILS the test, never skips it), and driver / virtual-drive
+//! runners over real SocketCAN sockets.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::thread::JoinHandle;
+
+use ofpid_can::driver::{self, Driver, DriverSettings, Outcome};
+use ofpid_can::telemetry::{spawn_writer, Summary, TelemetryOptions};
+use ofpid_can::transport::SocketTransport;
+use ofpid_can::virtual_drive::{FaultControl, FaultPlan, VirtualDrive};
+use ofpid_can::{sim, CanConfig};
+use ofpid_core::{Regulator, RegulatorConfig};
+use ofpid_plant::{ActuatorConfig, ArmParams, RobotSim, Sensor, SensorConfig, SimSettings, TwoLinkArm};
+use serde::Deserialize;
+
+/// The sections of the shared config file these tests use.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Setup {
+    pub controller: RegulatorConfig<2>,
+    #[serde(default)]
+    pub plant: ArmParams,
+    #[serde(default)]
+    pub sensor: SensorConfig,
+    #[serde(default)]
+    pub actuator: ActuatorConfig<2>,
+    #[serde(default)]
+    pub simulation: SimSettings<2>,
+    pub can: CanConfig,
+}
+
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+pub fn example() -> Setup {
+    let p = repo().join("examples/arm2-cia402.toml");
+    toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// A fresh scratch directory for one test.
+pub fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ofpid-vcan-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Fails (never skips) when `iface` cannot be opened as a CAN_RAW socket.
+pub fn require_can(iface: &str) {
+    if let Err(e) = SocketTransport::open(iface, &[]) {
+        panic!(
+            "SocketCAN interface {iface} is not available ({e}). These tests need AF_CAN and vcan: \
+             run them through scripts/test-vcan.sh (native vcan or a user-mode-linux guest)."
+        );
+    }
+}
+
+/// A virtual drive thread on `iface`.
+pub struct Virtual {
+    pub stop: Arc<AtomicBool>,
+    pub control: Arc<FaultControl<2>>,
+    pub handle: Option<JoinHandle<std::io::Result<()>>>,
+}
+
+impl Virtual {
+    pub fn start(setup: &Setup, iface: &str, plan: FaultPlan, realtime: bool) -> Virtual {
+        let period = setup.controller.sample_period;
+        let joints = setup.can.resolve(2, period).unwrap();
+        let (sensor_cfg, _) = sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
+        let arm = TwoLinkArm::new(setup.plant).unwrap();
+        let robot = RobotSim::new(arm, setup.simulation.initial_state()).unwrap().with_substep(setup.simulation.substep).unwrap();
+        let transport = SocketTransport::open(iface, &VirtualDrive::<TwoLinkArm, SocketTransport, 2>::receive_ids(&joints, setup.can.sync_id)).unwrap();
+        let mut vd = VirtualDrive::new(transport, &joints, robot, Sensor::new(sensor_cfg).unwrap(), period, setup.can.sync_id, realtime)
+            .unwrap()
+            .with_plan(plan);
+        let control = vd.control();
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        let handle = std::thread::spawn(move || vd.run(&s));
+        Virtual { stop, control, handle: Some(handle) }
+    }
+
+    pub fn finish(mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+        self.handle.take().unwrap().join().unwrap().unwrap();
+    }
+}
+
+impl Drop for Virtual {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+/// The result of one driver run.
+pub struct Run {
+    pub outcome: Outcome,
+    pub summary: Summary,
+    pub csv: PathBuf,
+    pub log: PathBuf,
+}
+
+/// Runs the driver on `iface` until done, writing CSV and candump log into `dir`.
+pub fn drive(setup: &Setup, iface: &str, lockstep: bool, duration: Option<f64>, dir: &Path) -> Run {
+    let period = setup.controller.sample_period;
+    let joints = setup.can.resolve(2, period).unwrap();
+    let transport = SocketTransport::open(iface, &driver::receive_ids(&joints)).unwrap();
+    let settings = DriverSettings::new(&setup.can, period, lockstep, duration).unwrap();
+    let (csv, log) = (dir.join("drive.csv"), dir.join("drive.log"));
+    let opts = TelemetryOptions {
+        iface: iface.into(),
+        log: Some(log.clone()),
+        csv: Some(csv.clone()),
+        period,
+        print_events: true,
+        restart_on_bus_off: false,
+    };
+    let (tx, writer) = spawn_writer::<2>(opts, 1 << 16).unwrap();
+    let reg = Regulator::new(setup.controller).unwrap();
+    let mut d = Driver::new(transport, &joints, reg, settings, tx).unwrap();
+    let stop = AtomicBool::new(false);
+    let outcome = driver::run(&mut d, &stop);
+    drop(d);
+    let summary = writer.join().unwrap().unwrap();
+    Run { outcome, summary, csv, log }
+}
+
+/// Rows of a CSV with a header: (header, rows of f64).
+pub fn read_csv(p: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect()).collect();
+    (header, rows)
+}
+
+/// candump log lines as (time s, iface, id, data bytes).
+pub fn read_log(p: &Path) -> Vec<(f64, String, u32, Vec<u8>)> {
+    std::fs::read_to_string(p)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            let mut it = l.split_whitespace();
+            let t = it.next().unwrap().trim_matches(|c| c == '(' || c == ')').parse().unwrap();
+            let iface = it.next().unwrap().to_string();
+            let (id, data) = it.next().unwrap().split_once('#').unwrap();
+            let bytes = if data.starts_with('R') {
+                vec![]
+            } else {
+                (0..data.len() / 2).map(|i| u8::from_str_radix(&data[2 * i..2 * i + 2], 16).unwrap()).collect()
+            };
+            (t, iface, u32::from_str_radix(id, 16).unwrap(), bytes)
+        })
+        .collect()
+}
