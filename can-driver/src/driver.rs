@@ -458,3 +458,21 @@ pub fn run<T: Transport, const N: usize>(driver: &mut Driver<T, N>, stop: &Atomi
         }
     }
 }
+
+/// Runs `driver` on its own thread ("ofpid-control"): applies the real-time settings and
+/// prints a warning for each one refused (before the loop starts), then [`run`]s it. The
+/// thread returns the outcome, the warnings and the driver.
+pub fn spawn<T: Transport + Send + 'static, const N: usize>(
+    mut driver: Driver<T, N>,
+    realtime: crate::config::RealtimeConfig,
+    stop: &'static AtomicBool,
+) -> std::io::Result<std::thread::JoinHandle<(Outcome, Vec<String>, Driver<T, N>)>> {
+    std::thread::Builder::new().name("ofpid-control".into()).spawn(move || {
+        let warnings = crate::rt::apply(&realtime);
+        for w in &warnings {
+            eprintln!("ofpid drive: warning: {w}");
+        }
+        let outcome = run(&mut driver, stop);
+        (outcome, warnings, driver)
+    })
+}

@@ -36,6 +36,10 @@ pub struct Config {
     /// Duration, initial state, integration substep.
     #[serde(default)]
     pub simulation: SimSettings<2>,
+    /// CAN drives (`ofpid drive`, `ofpid virtual-drive`); with it, `[sensor]`'s encoder and
+    /// `[actuator]` are the bus's (see [`Config::parse`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub can: Option<ofpid_can::CanConfig>,
 }
 
 impl Config {
@@ -47,8 +51,16 @@ impl Config {
 
     /// Parses and validates TOML text; the error names the field and the reason.
     pub fn parse(text: &str) -> Result<Self, String> {
-        let cfg: Self = toml::from_str(text).map_err(|e| describe_toml_error(text, &e))?;
+        let mut cfg: Self = toml::from_str(text).map_err(|e| describe_toml_error(text, &e))?;
         cfg.validate().map_err(|e| e.to_string())?;
+        // A [can] bus quantises positions to encoder counts and torques to per mille of rated
+        // torque, with one sample of delay: simulate exactly that.
+        if let Some(can) = &cfg.can {
+            let (sensor, actuator) =
+                ofpid_can::sim::bus_models(can, cfg.controller.sample_period, &cfg.sensor, &cfg.actuator)
+                    .map_err(|e| e.to_string())?;
+            (cfg.sensor, cfg.actuator) = (sensor, actuator);
+        }
         Ok(cfg)
     }
 

@@ -2,9 +2,11 @@
 //! module; this file holds only the command enum and the dispatch.
 
 mod config;
+mod drive;
 mod plot;
 mod preset;
 mod simulate;
+mod virtual_drive;
 
 use clap::{Parser, Subcommand};
 
@@ -22,12 +24,18 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Print a preset's full TOML configuration, to edit and pass to `--config`.
     Preset(preset::PresetArgs),
+    /// Run the regulator on CiA 402 drives over SocketCAN (or `--check` a config).
+    Drive(drive::DriveArgs),
+    /// Emulate the CiA 402 drives on a CAN interface with the simulated arm.
+    VirtualDrive(virtual_drive::VirtualDriveArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let result = match Cli::parse().command {
         Command::Simulate(args) => simulate::run(&args),
         Command::Preset(args) => preset::run(&args),
+        Command::Drive(args) => drive::run(&args),
+        Command::VirtualDrive(args) => virtual_drive::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

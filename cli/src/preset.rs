@@ -29,6 +29,7 @@ impl Preset {
             sensor: SensorConfig { noise: 0.01, ..Default::default() },
             actuator: Default::default(),
             simulation: Default::default(),
+            can: None,
         }
     }
 }

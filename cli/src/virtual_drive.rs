@@ -1,0 +1,85 @@
+//! `ofpid virtual-drive`: CiA 402 drives emulated on a CAN interface with the simulated arm
+//! of the config (ofpid-can's `VirtualDrive`), with fault injection for tests.
+
+use std::path::PathBuf;
+
+use anyhow::{anyhow, bail, Context};
+use clap::Args;
+use ofpid_can::transport::SocketTransport;
+use ofpid_can::virtual_drive::{FaultPlan, VirtualDrive};
+use ofpid_plant::{RobotSim, Sensor, TwoLinkArm};
+
+use crate::config::Config;
+
+/// Arguments of `ofpid virtual-drive`.
+#[derive(Debug, Args)]
+pub struct VirtualDriveArgs {
+    /// CAN interface [default: [can] iface].
+    #[arg(long, value_name = "IFACE")]
+    pub iface: Option<String>,
+    /// Configuration file with a [can] section (the same one `ofpid drive` uses).
+    #[arg(long, value_name = "FILE.toml")]
+    pub config: PathBuf,
+    /// Advance the arm with the wall clock instead of one period per SYNC.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Joint the fault options apply to (1-based).
+    #[arg(long, value_name = "J", default_value_t = 1)]
+    pub fault_joint: usize,
+    /// Stop replying (no TPDO, no heartbeat) from this running time on [s].
+    #[arg(long, value_name = "S")]
+    pub fault_silent_after: Option<f64>,
+    /// Enter Fault (with EMCY 0x2310) at this running time [s].
+    #[arg(long, value_name = "S")]
+    pub fault_at: Option<f64>,
+    /// Drop this fraction of TPDOs (0..=1).
+    #[arg(long, value_name = "F", default_value_t = 0.0)]
+    pub fault_drop: f64,
+    /// Send TPDOs this many microseconds after SYNC.
+    #[arg(long, value_name = "US", default_value_t = 0)]
+    pub fault_late_us: u64,
+}
+
+/// Runs `ofpid virtual-drive` until SIGINT/SIGTERM.
+pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
+    let path = args.config.display();
+    let cfg = Config::load(&args.config)?;
+    let can = cfg.can.as_ref().ok_or_else(|| anyhow!("{path}: [can] section missing"))?;
+    let period = cfg.controller.sample_period;
+    let joints = can.resolve(2, period).map_err(|e| anyhow!("{path}: {e}"))?;
+    if !(1..=2).contains(&args.fault_joint) {
+        bail!("--fault-joint {}: must be 1 or 2", args.fault_joint);
+    }
+    if !(0.0..=1.0).contains(&args.fault_drop) {
+        bail!("--fault-drop {}: must be a fraction in 0..=1", args.fault_drop);
+    }
+    let plan = FaultPlan {
+        joint: args.fault_joint - 1,
+        silent_after: args.fault_silent_after,
+        fault_at: args.fault_at,
+        drop_fraction: args.fault_drop,
+        late_us: args.fault_late_us,
+    };
+    let Some(iface) = args.iface.clone().or_else(|| can.iface.clone()) else {
+        bail!("no CAN interface: give --iface or [can] iface");
+    };
+    // with [can], cfg.sensor already carries the bus's encoder quantisation (config.rs)
+    let sensor = Sensor::new(cfg.sensor).map_err(|e| anyhow!("{path}: [sensor] {e}"))?;
+    let arm = TwoLinkArm::new(cfg.plant).map_err(|e| anyhow!("{path}: [plant] {e}"))?;
+    let robot = RobotSim::new(arm, cfg.simulation.initial_state())
+        .and_then(|r| r.with_substep(cfg.simulation.substep))
+        .map_err(|e| anyhow!("{path}: [simulation] {e}"))?;
+    let ids = VirtualDrive::<TwoLinkArm, SocketTransport, 2>::receive_ids(&joints, can.sync_id);
+    let transport = SocketTransport::open(&iface, &ids)?;
+    let stop = ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
+    let mut vd = VirtualDrive::new(transport, &joints, robot, sensor, period, can.sync_id, args.realtime)?.with_plan(plan);
+    eprintln!(
+        "ofpid virtual-drive: {} drives on {iface} (nodes {}), {} mode; Ctrl-C to stop",
+        joints.len(),
+        joints.iter().map(|j| j.node_id.to_string()).collect::<Vec<_>>().join(", "),
+        if args.realtime { "real-time" } else { "lock-step" }
+    );
+    vd.run(stop)?;
+    eprintln!("ofpid virtual-drive: stopped after {} SYNCs, running time {:.3} s", vd.syncs(), vd.time().unwrap_or(0.0));
+    Ok(())
+}
