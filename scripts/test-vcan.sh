@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# test-vcan.sh - the SocketCAN integration tests of ofpid-can (can-driver/tests/vcan_*.rs).
+#
+# Builds the test binaries and the `ofpid` binary on the host (release: the virtual drive
+# integrates the arm in real time), then runs each test binary where vcan interfaces exist:
+# natively if this kernel has vcan, otherwise inside a user-mode-linux guest
+# (scripts/vcan-vm.sh, one guest per test binary, as cargo's target runner).
+# Never skips: without AF_CAN and without a usable guest it fails.
+#
+#   bash scripts/test-vcan.sh [extra cargo test args, e.g. a test name filter]
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+repo=$PWD
+
+# the independent CAN peers (cangen, candump) and the guest's packages
+need=()
+command -v cangen >/dev/null && command -v candump >/dev/null || need+=(can-utils)
+command -v ip >/dev/null || need+=(iproute2)
+if [ ${#need[@]} -gt 0 ]; then
+  echo "test-vcan: apt-get install ${need[*]}" >&2
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq && apt-get install -y -qq --no-install-recommends "${need[@]}"
+fi
+bash scripts/vcan-vm.sh --setup
+
+cargo build --release -p ofpid-cli --quiet
+export OFPID_BIN=$repo/target/release/ofpid
+export CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER="$repo/scripts/vcan-vm.sh --ifaces vcan0,vcan1,vcan2,vcan3 --"
+# the library's unit tests run in the guest too (harmless, and proves the runner works)
+cargo test --release -p ofpid-can --features vcan_tests --test 'vcan_*' "$@"
