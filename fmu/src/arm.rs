@@ -49,7 +49,17 @@ pub enum Key {
 }
 
 fn theta_get(p: &ArmParams, i: usize) -> f64 {
-    [p.theta1, p.theta2, p.theta3, p.theta4, p.theta5, p.theta6, p.theta7, p.theta8_positive, p.theta9][i]
+    [
+        p.theta1,
+        p.theta2,
+        p.theta3,
+        p.theta4,
+        p.theta5,
+        p.theta6,
+        p.theta7,
+        p.theta8_positive,
+        p.theta9,
+    ][i]
 }
 
 fn theta_set(p: &mut ArmParams, i: usize, v: f64) {
@@ -76,7 +86,11 @@ const THETAS: [(&str, &str, &str); 9] = [
     ("theta5", "N.m", "Gravity coefficient of link 2, t5 (N m)"),
     ("theta6", "N.m.s", "Viscous friction of joint 1, t6 (N m s)"),
     ("theta7", "N.m.s", "Viscous friction of joint 2, t7 (N m s)"),
-    ("theta8", "N.m", "Coulomb level of joint 1 while q1' > 0, t8 (N m)"),
+    (
+        "theta8",
+        "N.m",
+        "Coulomb level of joint 1 while q1' > 0, t8 (N m)",
+    ),
     ("theta9", "N.m", "Coulomb level of joint 2, t9 (N m)"),
 ];
 
@@ -88,13 +102,41 @@ pub fn variables() -> Vec<Variable<Key>> {
     let s = SensorConfig::default();
     let mut t = TableBuilder::default();
     for j in 0..2 {
-        t.push(format!("tau[{}]", j + 1), format!("Torque applied to joint {} (N m), held over the step", j + 1), Input, Continuous, real(Some("N.m"), 0.0), Key::Tau(j));
+        t.push(
+            format!("tau[{}]", j + 1),
+            format!(
+                "Torque applied to joint {} (N m), held over the step",
+                j + 1
+            ),
+            Input,
+            Continuous,
+            real(Some("N.m"), 0.0),
+            Key::Tau(j),
+        );
     }
     let q: Vec<u32> = (0..2)
-        .map(|j| t.push(format!("q[{}]", j + 1), format!("Position of joint {} (rad)", j + 1), Output, Continuous, real_out(Some("rad")), Key::Q(j)))
+        .map(|j| {
+            t.push(
+                format!("q[{}]", j + 1),
+                format!("Position of joint {} (rad)", j + 1),
+                Output,
+                Continuous,
+                real_out(Some("rad")),
+                Key::Q(j),
+            )
+        })
         .collect();
     let qdot: Vec<u32> = (0..2)
-        .map(|j| t.push(format!("qdot[{}]", j + 1), format!("Velocity of joint {} (rad/s)", j + 1), Output, Continuous, real_out(Some("rad/s")), Key::Qdot(j)))
+        .map(|j| {
+            t.push(
+                format!("qdot[{}]", j + 1),
+                format!("Velocity of joint {} (rad/s)", j + 1),
+                Output,
+                Continuous,
+                real_out(Some("rad/s")),
+                Key::Qdot(j),
+            )
+        })
         .collect();
     let qm: Vec<u32> = (0..2)
         .map(|j| {
@@ -109,19 +151,83 @@ pub fn variables() -> Vec<Variable<Key>> {
         })
         .collect();
     for (i, (name, unit, desc)) in THETAS.iter().enumerate() {
-        t.push(*name, format!("{desc}, Table I"), Parameter, Fixed, real(Some(unit), theta_get(&p, i)), Key::Theta(i));
+        t.push(
+            *name,
+            format!("{desc}, Table I"),
+            Parameter,
+            Fixed,
+            real(Some(unit), theta_get(&p, i)),
+            Key::Theta(i),
+        );
     }
-    t.push("theta8_negative", "Coulomb level of joint 1 while q1' < 0, t8 (N m), Table I", Parameter, Fixed, real(Some("N.m"), p.theta8_negative), Key::Theta8Negative);
-    t.push("coulomb", "Simulate Coulomb friction (theta8, theta9) with stiction", Parameter, Fixed, Kind::Boolean { start: Some(p.coulomb) }, Key::Coulomb);
-    let noise = t.push("noise", "Amplitude of the uniform noise on q_meas (rad); 0 = none", Parameter, Fixed, real(Some("rad"), s.noise), Key::Noise);
-    let seed = t.push("seed", "Seed of the noise generator (>= 0)", Parameter, Fixed, Kind::Integer { start: Some(s.seed as i32) }, Key::Seed);
+    t.push(
+        "theta8_negative",
+        "Coulomb level of joint 1 while q1' < 0, t8 (N m), Table I",
+        Parameter,
+        Fixed,
+        real(Some("N.m"), p.theta8_negative),
+        Key::Theta8Negative,
+    );
+    t.push(
+        "coulomb",
+        "Simulate Coulomb friction (theta8, theta9) with stiction",
+        Parameter,
+        Fixed,
+        Kind::Boolean {
+            start: Some(p.coulomb),
+        },
+        Key::Coulomb,
+    );
+    let noise = t.push(
+        "noise",
+        "Amplitude of the uniform noise on q_meas (rad); 0 = none",
+        Parameter,
+        Fixed,
+        real(Some("rad"), s.noise),
+        Key::Noise,
+    );
+    let seed = t.push(
+        "seed",
+        "Seed of the noise generator (>= 0)",
+        Parameter,
+        Fixed,
+        Kind::Integer {
+            start: Some(s.seed as i32),
+        },
+        Key::Seed,
+    );
     let q0: Vec<u32> = (0..2)
-        .map(|j| t.push(format!("q0[{}]", j + 1), format!("Initial position of joint {} (rad)", j + 1), Parameter, Fixed, real(Some("rad"), 0.0), Key::Q0(j)))
+        .map(|j| {
+            t.push(
+                format!("q0[{}]", j + 1),
+                format!("Initial position of joint {} (rad)", j + 1),
+                Parameter,
+                Fixed,
+                real(Some("rad"), 0.0),
+                Key::Q0(j),
+            )
+        })
         .collect();
     let qdot0: Vec<u32> = (0..2)
-        .map(|j| t.push(format!("qdot0[{}]", j + 1), format!("Initial velocity of joint {} (rad/s)", j + 1), Parameter, Fixed, real(Some("rad/s"), 0.0), Key::Qdot0(j)))
+        .map(|j| {
+            t.push(
+                format!("qdot0[{}]", j + 1),
+                format!("Initial velocity of joint {} (rad/s)", j + 1),
+                Parameter,
+                Fixed,
+                real(Some("rad/s"), 0.0),
+                Key::Qdot0(j),
+            )
+        })
         .collect();
-    t.push("substep", "Largest RK4 substep inside a communication step (s)", Parameter, Fixed, real(Some("s"), DEFAULT_SUBSTEP), Key::Substep);
+    t.push(
+        "substep",
+        "Largest RK4 substep inside a communication step (s)",
+        Parameter,
+        Fixed,
+        real(Some("s"), DEFAULT_SUBSTEP),
+        Key::Substep,
+    );
     for j in 0..2 {
         t.depends(q[j], &[], &[q0[j]]);
         t.depends(qdot[j], &[], &[qdot0[j]]);
@@ -142,7 +248,13 @@ pub fn info() -> ModelInfo {
 
 fn fmu_error(e: ConfigError) -> String {
     match e.joint {
-        Some(j) => format!("parameter {}[{}] = {}: {}", e.field, j + 1, e.value, e.reason),
+        Some(j) => format!(
+            "parameter {}[{}] = {}: {}",
+            e.field,
+            j + 1,
+            e.value,
+            e.reason
+        ),
         None => format!("parameter {} = {}: {}", e.field, e.value, e.reason),
     }
 }
@@ -165,9 +277,15 @@ pub struct OfpidArm2 {
 
 impl OfpidArm2 {
     fn build(&self) -> Result<(ArmSim, Sensor<2>), String> {
-        let sim = ArmSim::from_params(self.params, PlantState { q: self.q0, dq: self.qdot0 })
-            .and_then(|s| s.with_substep(self.substep))
-            .map_err(|e| e.to_string())?;
+        let sim = ArmSim::from_params(
+            self.params,
+            PlantState {
+                q: self.q0,
+                dq: self.qdot0,
+            },
+        )
+        .and_then(|s| s.with_substep(self.substep))
+        .map_err(|e| e.to_string())?;
         let sensor = Sensor::new(self.sensor_cfg).map_err(fmu_error)?;
         Ok((sim, sensor))
     }
@@ -175,7 +293,10 @@ impl OfpidArm2 {
     fn state(&self) -> PlantState<2> {
         match &self.run {
             Some((sim, _)) => sim.state(),
-            None => PlantState { q: self.q0, dq: self.qdot0 },
+            None => PlantState {
+                q: self.q0,
+                dq: self.qdot0,
+            },
         }
     }
 }
@@ -243,7 +364,8 @@ impl Model for OfpidArm2 {
 
     fn get_integer(&self, key: Key) -> Result<i32, String> {
         match key {
-            Key::Seed => i32::try_from(self.sensor_cfg.seed).map_err(|_| "seed out of Integer range".to_string()),
+            Key::Seed => i32::try_from(self.sensor_cfg.seed)
+                .map_err(|_| "seed out of Integer range".to_string()),
             _ => Err(format!("{key:?} is not Integer")),
         }
     }
@@ -293,16 +415,27 @@ impl Model for OfpidArm2 {
     fn write_state(&self, out: &mut Vec<u8>) {
         let p = &self.params;
         let mut w = Writer::new(out);
-        w.f64s(&[p.theta1, p.theta2, p.theta3, p.theta4, p.theta5, p.theta6, p.theta7, p.theta8_positive, p.theta8_negative, p.theta9])
-            .bool(p.coulomb)
-            .f64(self.sensor_cfg.noise)
-            .u64(self.sensor_cfg.seed)
-            .f64s(self.q0.as_slice())
-            .f64s(self.qdot0.as_slice())
-            .f64(self.substep)
-            .f64s(self.tau.as_slice())
-            .f64s(self.q_meas.as_slice())
-            .u64(self.measurements);
+        w.f64s(&[
+            p.theta1,
+            p.theta2,
+            p.theta3,
+            p.theta4,
+            p.theta5,
+            p.theta6,
+            p.theta7,
+            p.theta8_positive,
+            p.theta8_negative,
+            p.theta9,
+        ])
+        .bool(p.coulomb)
+        .f64(self.sensor_cfg.noise)
+        .u64(self.sensor_cfg.seed)
+        .f64s(self.q0.as_slice())
+        .f64s(self.qdot0.as_slice())
+        .f64(self.substep)
+        .f64s(self.tau.as_slice())
+        .f64s(self.q_meas.as_slice())
+        .u64(self.measurements);
         match &self.run {
             Some((sim, _)) => {
                 let s = sim.state();
@@ -320,7 +453,18 @@ impl Model for OfpidArm2 {
         let mut th = [0.0; 10];
         r.f64s("theta", &mut th)?;
         let p = &mut m.params;
-        [p.theta1, p.theta2, p.theta3, p.theta4, p.theta5, p.theta6, p.theta7, p.theta8_positive, p.theta8_negative, p.theta9] = th;
+        [
+            p.theta1,
+            p.theta2,
+            p.theta3,
+            p.theta4,
+            p.theta5,
+            p.theta6,
+            p.theta7,
+            p.theta8_positive,
+            p.theta8_negative,
+            p.theta9,
+        ] = th;
         p.coulomb = r.bool("coulomb")?;
         m.sensor_cfg.noise = r.f64("noise")?;
         m.sensor_cfg.seed = r.u64()?;

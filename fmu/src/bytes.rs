@@ -77,7 +77,11 @@ impl<'a> Reader<'a> {
     /// `n` raw bytes.
     pub fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
         if self.buf.len() - self.at < n {
-            return Err(format!("state truncated: need {n} bytes at offset {}, have {}", self.at, self.buf.len() - self.at));
+            return Err(format!(
+                "state truncated: need {n} bytes at offset {}, have {}",
+                self.at,
+                self.buf.len() - self.at
+            ));
         }
         let s = &self.buf[self.at..self.at + n];
         self.at += n;
@@ -140,7 +144,10 @@ impl<'a> Reader<'a> {
         if self.at == self.buf.len() {
             Ok(())
         } else {
-            Err(format!("state has {} unexpected trailing bytes", self.buf.len() - self.at))
+            Err(format!(
+                "state has {} unexpected trailing bytes",
+                self.buf.len() - self.at
+            ))
         }
     }
 }
@@ -152,7 +159,14 @@ mod tests {
     #[test]
     fn round_trip_and_refusals() {
         let mut v = Vec::new();
-        Writer::new(&mut v).u8(7).u16(300).u32(70000).u64(1 << 40).f64(-1.5).bool(true).block(b"abc");
+        Writer::new(&mut v)
+            .u8(7)
+            .u16(300)
+            .u32(70000)
+            .u64(1 << 40)
+            .f64(-1.5)
+            .bool(true)
+            .block(b"abc");
         let mut r = Reader::new(&v);
         assert_eq!(r.u8().unwrap(), 7);
         assert_eq!(r.u16().unwrap(), 300);

@@ -24,7 +24,9 @@
 use crate::bytes::{Reader, Writer};
 use crate::model::{DefaultExperiment, Model, ModelInfo, Phase};
 use crate::variables::{real, real_out, Causality, Kind, TableBuilder, Variability, Variable};
-use ofpid_core::{ConfigError, Discretisation, FilterInit, Regulator, RegulatorConfig, RegulatorState, Vector};
+use ofpid_core::{
+    ConfigError, Discretisation, FilterInit, Regulator, RegulatorConfig, RegulatorState, Vector,
+};
 
 /// Model identifier and shared library name.
 pub const MODEL_IDENTIFIER: &str = "OfpidController";
@@ -62,9 +64,17 @@ fn start(n: usize) -> (RegulatorConfig<1>, Vec<[f64; 6]>) {
     let base = RegulatorConfig::<1>::default();
     let per_joint: Vec<[f64; 6]> = if n == 2 {
         let p = RegulatorConfig::<2>::paper();
-        (0..2).map(|j| [p.setpoint[j], p.kp[j], p.ki[j], p.kd[j], p.a[j], p.b[j]]).collect()
+        (0..2)
+            .map(|j| [p.setpoint[j], p.kp[j], p.ki[j], p.kd[j], p.a[j], p.b[j]])
+            .collect()
     } else {
-        (0..n).map(|_| [0.0, base.kp[0], base.ki[0], base.kd[0], base.a[0], base.b[0]]).collect()
+        (0..n)
+            .map(|_| {
+                [
+                    0.0, base.kp[0], base.ki[0], base.kd[0], base.a[0], base.b[0],
+                ]
+            })
+            .collect()
     };
     (base, per_joint)
 }
@@ -76,16 +86,37 @@ pub fn variables(n: usize) -> Vec<Variable<Key>> {
     let (base, pj) = start(n);
     let mut t = TableBuilder::default();
     let q: Vec<u32> = (0..n)
-        .map(|j| t.push(format!("q[{}]", j + 1), format!("Measured position of joint {} (rad)", j + 1), Input, Continuous, real(Some("rad"), 0.0), Key::Q(j)))
+        .map(|j| {
+            t.push(
+                format!("q[{}]", j + 1),
+                format!("Measured position of joint {} (rad)", j + 1),
+                Input,
+                Continuous,
+                real(Some("rad"), 0.0),
+                Key::Q(j),
+            )
+        })
         .collect();
     let qd: Vec<u32> = (0..n)
-        .map(|j| t.push(format!("q_d[{}]", j + 1), format!("Desired position of joint {} (rad)", j + 1), Input, Continuous, real(Some("rad"), pj[j][0]), Key::Qd(j)))
+        .map(|j| {
+            t.push(
+                format!("q_d[{}]", j + 1),
+                format!("Desired position of joint {} (rad)", j + 1),
+                Input,
+                Continuous,
+                real(Some("rad"), pj[j][0]),
+                Key::Qd(j),
+            )
+        })
         .collect();
     let tau: Vec<u32> = (0..n)
         .map(|j| {
             t.push(
                 format!("tau[{}]", j + 1),
-                format!("Torque command of joint {} (N m), held between samples", j + 1),
+                format!(
+                    "Torque command of joint {} (N m), held between samples",
+                    j + 1
+                ),
                 Output,
                 Discrete,
                 real_out(Some("N.m")),
@@ -93,23 +124,71 @@ pub fn variables(n: usize) -> Vec<Variable<Key>> {
             )
         })
         .collect();
-    t.push("T", "Sampling period (s)", Parameter, Fixed, real(Some("s"), base.sample_period), Key::SamplePeriod);
-    t.push("lambda", "Integral weight lambda (1/s)", Parameter, Tunable, real(Some("1/s"), base.lambda), Key::Lambda);
-    t.push("alpha", "Exponent alpha of the saturated function s", Parameter, Tunable, real(None, base.alpha), Key::Alpha);
-    t.push("beta", "Saturation point beta of s (rad)", Parameter, Tunable, real(Some("rad"), base.beta), Key::Beta);
-    t.push("delta", "End delta of the linear part of s (rad)", Parameter, Tunable, real(Some("rad"), base.delta), Key::Delta);
+    t.push(
+        "T",
+        "Sampling period (s)",
+        Parameter,
+        Fixed,
+        real(Some("s"), base.sample_period),
+        Key::SamplePeriod,
+    );
+    t.push(
+        "lambda",
+        "Integral weight lambda (1/s)",
+        Parameter,
+        Tunable,
+        real(Some("1/s"), base.lambda),
+        Key::Lambda,
+    );
+    t.push(
+        "alpha",
+        "Exponent alpha of the saturated function s",
+        Parameter,
+        Tunable,
+        real(None, base.alpha),
+        Key::Alpha,
+    );
+    t.push(
+        "beta",
+        "Saturation point beta of s (rad)",
+        Parameter,
+        Tunable,
+        real(Some("rad"), base.beta),
+        Key::Beta,
+    );
+    t.push(
+        "delta",
+        "End delta of the linear part of s (rad)",
+        Parameter,
+        Tunable,
+        real(Some("rad"), base.delta),
+        Key::Delta,
+    );
     type Mk = fn(usize) -> Key;
     let gains: [(&str, &str, &'static str, usize, Mk); 5] = [
         ("kp", "Proportional gain Kp", "N.m/rad", 1, Key::Kp),
         ("ki", "Integral gain Ki", "N.m/rad", 2, Key::Ki),
-        ("kd", "Derivative gain Kd on the filtered velocity", "N.m.s/rad", 3, Key::Kd),
+        (
+            "kd",
+            "Derivative gain Kd on the filtered velocity",
+            "N.m.s/rad",
+            3,
+            Key::Kd,
+        ),
         ("a", "Velocity filter pole A", "1/s", 4, Key::A),
         ("b", "Velocity filter gain B", "1/s", 5, Key::B),
     ];
     let mut per_joint_params: Vec<Vec<u32>> = vec![Vec::new(); n];
     for (name, desc, unit, col, mk) in gains {
         for j in 0..n {
-            let vr = t.push(format!("{name}[{}]", j + 1), format!("{desc} of joint {} ({unit})", j + 1), Parameter, Tunable, real(Some(unit), pj[j][col]), mk(j));
+            let vr = t.push(
+                format!("{name}[{}]", j + 1),
+                format!("{desc} of joint {} ({unit})", j + 1),
+                Parameter,
+                Tunable,
+                real(Some(unit), pj[j][col]),
+                mk(j),
+            );
             per_joint_params[j].push(vr);
         }
     }
@@ -121,16 +200,19 @@ pub fn variables(n: usize) -> Vec<Variable<Key>> {
         Kind::Boolean { start: Some(false) },
         Key::LimitTorque,
     );
-    for j in 0..n {
+    for (j, params) in per_joint_params.iter_mut().enumerate() {
         let vr = t.push(
             format!("torque_limit[{}]", j + 1),
-            format!("Symmetric torque limit of joint {} (N m), used when limit_torque", j + 1),
+            format!(
+                "Symmetric torque limit of joint {} (N m), used when limit_torque",
+                j + 1
+            ),
             Parameter,
             Tunable,
             real(Some("N.m"), DEFAULT_TORQUE_LIMIT),
             Key::TorqueLimit(j),
         );
-        per_joint_params[j].push(vr);
+        params.push(vr);
     }
     t.push(
         "zoh_filter",
@@ -202,7 +284,10 @@ pub struct OfpidController<const N: usize> {
 
 impl<const N: usize> OfpidController<N> {
     fn effective(&self) -> RegulatorConfig<N> {
-        RegulatorConfig { torque_limit: self.limit_on.then_some(self.limit), ..self.cfg }
+        RegulatorConfig {
+            torque_limit: self.limit_on.then_some(self.limit),
+            ..self.cfg
+        }
     }
 
     fn at_sample_instant(&self) -> bool {
@@ -271,7 +356,9 @@ impl<const N: usize> Model for OfpidController<N> {
             Key::A(j) => c.a[j],
             Key::B(j) => c.b[j],
             Key::TorqueLimit(j) => self.limit[j],
-            Key::LimitTorque | Key::ZohFilter | Key::FilterInitZero => return Err(format!("{key:?} is Boolean")),
+            Key::LimitTorque | Key::ZohFilter | Key::FilterInitZero => {
+                return Err(format!("{key:?} is Boolean"))
+            }
         })
     }
 
@@ -295,7 +382,9 @@ impl<const N: usize> Model for OfpidController<N> {
             Key::A(j) => c.a[j] = v,
             Key::B(j) => c.b[j] = v,
             Key::TorqueLimit(j) => self.limit[j] = v,
-            Key::LimitTorque | Key::ZohFilter | Key::FilterInitZero => return Err(format!("{key:?} is Boolean")),
+            Key::LimitTorque | Key::ZohFilter | Key::FilterInitZero => {
+                return Err(format!("{key:?} is Boolean"))
+            }
         }
         self.dirty = true;
         Ok(())
@@ -314,9 +403,19 @@ impl<const N: usize> Model for OfpidController<N> {
         match key {
             Key::LimitTorque => self.limit_on = v,
             Key::ZohFilter => {
-                self.cfg.discretisation = if v { Discretisation::ZeroOrderHold } else { Discretisation::ForwardEuler }
+                self.cfg.discretisation = if v {
+                    Discretisation::ZeroOrderHold
+                } else {
+                    Discretisation::ForwardEuler
+                }
             }
-            Key::FilterInitZero => self.cfg.filter_init = if v { FilterInit::Zero } else { FilterInit::FirstMeasurement },
+            Key::FilterInitZero => {
+                self.cfg.filter_init = if v {
+                    FilterInit::Zero
+                } else {
+                    FilterInit::FirstMeasurement
+                }
+            }
             _ => return Err(format!("{key:?} is not Boolean")),
         }
         self.dirty = true;
@@ -333,7 +432,10 @@ impl<const N: usize> Model for OfpidController<N> {
             }
             (Phase::BetweenSteps, Some(reg)) => {
                 if self.dirty {
-                    let cfg = RegulatorConfig { torque_limit: self.limit_on.then_some(self.limit), ..self.cfg };
+                    let cfg = RegulatorConfig {
+                        torque_limit: self.limit_on.then_some(self.limit),
+                        ..self.cfg
+                    };
                     reg.set_config(cfg).map_err(fmu_error)?;
                 }
             }
@@ -397,7 +499,9 @@ impl<const N: usize> Model for OfpidController<N> {
         let mut r = Reader::new(bytes);
         let n = r.u16()? as usize;
         if n != N {
-            return Err(format!("FMU state is for {n} joints, this controller has {N}"));
+            return Err(format!(
+                "FMU state is for {n} joints, this controller has {N}"
+            ));
         }
         let mut m = Self::new();
         let c = &mut m.cfg;
@@ -414,8 +518,16 @@ impl<const N: usize> Model for OfpidController<N> {
         r.f64s("b", c.b.as_mut_slice())?;
         r.f64s("torque_limit", m.limit.as_mut_slice())?;
         m.limit_on = r.bool("limit_torque")?;
-        c.discretisation = if r.bool("zoh_filter")? { Discretisation::ZeroOrderHold } else { Discretisation::ForwardEuler };
-        c.filter_init = if r.bool("filter_init_zero")? { FilterInit::Zero } else { FilterInit::FirstMeasurement };
+        c.discretisation = if r.bool("zoh_filter")? {
+            Discretisation::ZeroOrderHold
+        } else {
+            Discretisation::ForwardEuler
+        };
+        c.filter_init = if r.bool("filter_init_zero")? {
+            FilterInit::Zero
+        } else {
+            FilterInit::FirstMeasurement
+        };
         m.dirty = r.bool("dirty")?;
         r.f64s("q", m.q.as_mut_slice())?;
         r.f64s("tau", m.held.as_mut_slice())?;
@@ -442,7 +554,10 @@ pub const fn joints_from_env(v: Option<&str>) -> usize {
     let mut n = 0usize;
     let mut i = 0;
     while i < b.len() {
-        assert!(b[i] >= b'0' && b[i] <= b'9', "OFPID_FMU_JOINTS must be a number");
+        assert!(
+            b[i] >= b'0' && b[i] <= b'9',
+            "OFPID_FMU_JOINTS must be a number"
+        );
         n = n * 10 + (b[i] - b'0') as usize;
         i += 1;
     }

@@ -68,7 +68,10 @@ fn variability(v: Variability) -> &'static str {
 }
 
 fn index_list(vrs: &[u32]) -> String {
-    vrs.iter().map(|vr| (vr + 1).to_string()).collect::<Vec<_>>().join(" ")
+    vrs.iter()
+        .map(|vr| (vr + 1).to_string())
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 fn render<K>(info: &ModelInfo, vars: &[Variable<K>], guid: &str) -> String {
@@ -91,19 +94,31 @@ fn render<K>(info: &ModelInfo, vars: &[Variable<K>], guid: &str) -> String {
     let used: Vec<&str> = UNITS
         .iter()
         .map(|(u, _)| *u)
-        .filter(|u| vars.iter().any(|v| matches!(v.kind, Kind::Real { unit: Some(x), .. } if x == *u)))
+        .filter(|u| {
+            vars.iter()
+                .any(|v| matches!(v.kind, Kind::Real { unit: Some(x), .. } if x == *u))
+        })
         .collect();
     if !used.is_empty() {
         let _ = writeln!(w, "  <UnitDefinitions>");
         for (name, base) in UNITS.iter().filter(|(u, _)| used.contains(u)) {
             let attrs: String = base.iter().map(|(b, e)| format!(r#" {b}="{e}""#)).collect();
-            let _ = writeln!(w, r#"    <Unit name="{}"><BaseUnit{attrs}/></Unit>"#, esc(name));
+            let _ = writeln!(
+                w,
+                r#"    <Unit name="{}"><BaseUnit{attrs}/></Unit>"#,
+                esc(name)
+            );
         }
         let _ = writeln!(w, "  </UnitDefinitions>");
     }
     let _ = writeln!(w, "  <LogCategories>");
     for c in Category::ALL {
-        let _ = writeln!(w, r#"    <Category name="{}" description="{}"/>"#, c.name(), esc(c.description()));
+        let _ = writeln!(
+            w,
+            r#"    <Category name="{}" description="{}"/>"#,
+            c.name(),
+            esc(c.description())
+        );
     }
     let _ = writeln!(w, "  </LogCategories>");
     let d = &info.default_experiment;
@@ -131,15 +146,29 @@ fn render<K>(info: &ModelInfo, vars: &[Variable<K>], guid: &str) -> String {
         );
         let body = match v.kind {
             Kind::Real { unit, start } => {
-                let u = unit.map(|u| format!(r#" unit="{}""#, esc(u))).unwrap_or_default();
-                let s = start.map(|s| format!(r#" start="{}""#, num(s))).unwrap_or_default();
+                let u = unit
+                    .map(|u| format!(r#" unit="{}""#, esc(u)))
+                    .unwrap_or_default();
+                let s = start
+                    .map(|s| format!(r#" start="{}""#, num(s)))
+                    .unwrap_or_default();
                 format!("<Real{u}{s}/>")
             }
             Kind::Integer { start } => {
-                format!("<Integer{}/>", start.map(|s| format!(r#" start="{s}""#)).unwrap_or_default())
+                format!(
+                    "<Integer{}/>",
+                    start
+                        .map(|s| format!(r#" start="{s}""#))
+                        .unwrap_or_default()
+                )
             }
             Kind::Boolean { start } => {
-                format!("<Boolean{}/>", start.map(|s| format!(r#" start="{s}""#)).unwrap_or_default())
+                format!(
+                    "<Boolean{}/>",
+                    start
+                        .map(|s| format!(r#" start="{s}""#))
+                        .unwrap_or_default()
+                )
             }
         };
         let _ = writeln!(w, "      {body}");
@@ -147,7 +176,10 @@ fn render<K>(info: &ModelInfo, vars: &[Variable<K>], guid: &str) -> String {
     }
     let _ = writeln!(w, "  </ModelVariables>");
     let _ = writeln!(w, "  <ModelStructure>");
-    let outputs: Vec<&Variable<K>> = vars.iter().filter(|v| v.causality == Causality::Output).collect();
+    let outputs: Vec<&Variable<K>> = vars
+        .iter()
+        .filter(|v| v.causality == Causality::Output)
+        .collect();
     if !outputs.is_empty() {
         let _ = writeln!(w, "    <Outputs>");
         for v in &outputs {
@@ -192,7 +224,14 @@ fn fnv1a_128(data: &[u8]) -> u128 {
 pub fn guid<K>(info: &ModelInfo, vars: &[Variable<K>]) -> String {
     let h = fnv1a_128(render(info, vars, "").as_bytes());
     let s = format!("{h:032x}");
-    format!("{{{}-{}-{}-{}-{}}}", &s[0..8], &s[8..12], &s[12..16], &s[16..20], &s[20..32])
+    format!(
+        "{{{}-{}-{}-{}-{}}}",
+        &s[0..8],
+        &s[8..12],
+        &s[12..16],
+        &s[16..20],
+        &s[20..32]
+    )
 }
 
 /// The complete `modelDescription.xml`, GUID included.
@@ -206,7 +245,16 @@ mod tests {
 
     #[test]
     fn numbers_read_back_exactly() {
-        for x in [0.0, 1.0, -2.0, 0.001, std::f64::consts::FRAC_PI_4, 1e-300, 123456.789, 7.17] {
+        for x in [
+            0.0,
+            1.0,
+            -2.0,
+            0.001,
+            std::f64::consts::FRAC_PI_4,
+            1e-300,
+            123456.789,
+            7.17,
+        ] {
             assert_eq!(num(x).parse::<f64>().unwrap(), x, "{}", num(x));
         }
         assert_eq!(esc(r#"a<b>&"'"#), "a&lt;b&gt;&amp;&quot;&apos;");

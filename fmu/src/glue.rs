@@ -18,13 +18,13 @@
 //! FMU states are the serialised bytes themselves (see [`Instance::encode_state`]):
 //! `"OFPIDFMU" | version u16 | GUID | machine state u8 | time f64 | start time f64 | model block`.
 
+use crate::bytes::{Reader, Writer};
 use crate::description;
 use crate::ffi::*;
 use crate::logger::{Category, Logger};
 use crate::model::{Model, Phase};
 use crate::state_machine::{Function, State};
 use crate::variables::{Kind, Variable};
-use crate::bytes::{Reader, Writer};
 use std::ffi::{CStr, CString};
 use std::os::raw::c_char;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -102,7 +102,12 @@ impl<M: Model> Instance<M> {
         self.logger.log(fmi2Error, Category::StatusError, msg);
     }
 
-    fn lookup(&self, f: Function, vr: fmi2ValueReference, want: &str) -> Result<&Variable<M::Key>, Fail> {
+    fn lookup(
+        &self,
+        f: Function,
+        vr: fmi2ValueReference,
+        want: &str,
+    ) -> Result<&Variable<M::Key>, Fail> {
         let Some(v) = self.table.get(vr as usize) else {
             return refused(format!("{}: unknown value reference {vr}", f.c_name()));
         };
@@ -178,7 +183,11 @@ impl<M: Model> Instance<M> {
 ///
 /// # Safety
 /// `c` must be null or a pointer returned by [`instantiate`] for the same `M` and not freed.
-pub unsafe fn entry<M: Model>(c: fmi2Component, f: Function, body: impl FnOnce(&mut Instance<M>) -> Outcome) -> fmi2Status {
+pub unsafe fn entry<M: Model>(
+    c: fmi2Component,
+    f: Function,
+    body: impl FnOnce(&mut Instance<M>) -> Outcome,
+) -> fmi2Status {
     let p = c as *mut Instance<M>;
     if p.is_null() {
         return fmi2Error;
@@ -190,10 +199,18 @@ pub unsafe fn entry<M: Model>(c: fmi2Component, f: Function, body: impl FnOnce(&
             return fmi2Error;
         }
         if inst.logger.enabled(Category::Calls) {
-            inst.logger.log(fmi2OK, Category::Calls, &format!("{} (state {})", f.c_name(), inst.state.name()));
+            inst.logger.log(
+                fmi2OK,
+                Category::Calls,
+                &format!("{} (state {})", f.c_name(), inst.state.name()),
+            );
         }
         if !f.allowed(inst.state) {
-            inst.log_error(&format!("{}: illegal call sequence (instance is in state {})", f.c_name(), inst.state.name()));
+            inst.log_error(&format!(
+                "{}: illegal call sequence (instance is in state {})",
+                f.c_name(),
+                inst.state.name()
+            ));
             return fmi2Error;
         }
         match body(inst) {
@@ -228,7 +245,10 @@ pub unsafe fn entry<M: Model>(c: fmi2Component, f: Function, body: impl FnOnce(&
                 inst.logger.log(
                     fmi2Fatal,
                     Category::StatusFatal,
-                    &format!("{}: internal error (panic caught, instance is now unusable): {what}", f.c_name()),
+                    &format!(
+                        "{}: internal error (panic caught, instance is now unusable): {what}",
+                        f.c_name()
+                    ),
                 );
             }));
             fmi2Fatal
@@ -258,7 +278,10 @@ unsafe fn slice<'a, T>(p: *const T, n: usize, f: Function, what: &str) -> Result
         return Ok(&[]);
     }
     if p.is_null() {
-        return refused(format!("{}: argument {what} is a null pointer (n = {n})", f.c_name()));
+        return refused(format!(
+            "{}: argument {what} is a null pointer (n = {n})",
+            f.c_name()
+        ));
     }
     // SAFETY: per the contract.
     Ok(unsafe { std::slice::from_raw_parts(p, n) })
@@ -266,12 +289,20 @@ unsafe fn slice<'a, T>(p: *const T, n: usize, f: Function, what: &str) -> Result
 
 /// # Safety
 /// `p` must point to `n` writable values when `n > 0`.
-unsafe fn slice_mut<'a, T>(p: *mut T, n: usize, f: Function, what: &str) -> Result<&'a mut [T], Fail> {
+unsafe fn slice_mut<'a, T>(
+    p: *mut T,
+    n: usize,
+    f: Function,
+    what: &str,
+) -> Result<&'a mut [T], Fail> {
     if n == 0 {
         return Ok(&mut []);
     }
     if p.is_null() {
-        return refused(format!("{}: argument {what} is a null pointer (n = {n})", f.c_name()));
+        return refused(format!(
+            "{}: argument {what} is a null pointer (n = {n})",
+            f.c_name()
+        ));
     }
     // SAFETY: per the contract.
     Ok(unsafe { std::slice::from_raw_parts_mut(p, n) })
@@ -317,9 +348,18 @@ pub unsafe fn instantiate<M: Model>(
         }
         // SAFETY: per the contract.
         let name = unsafe { c_str(instance_name) }.unwrap_or("");
-        let logger = Logger::new(cb.logger, cb.componentEnvironment, CString::new(name).unwrap_or_default(), logging_on != 0);
+        let logger = Logger::new(
+            cb.logger,
+            cb.componentEnvironment,
+            CString::new(name).unwrap_or_default(),
+            logging_on != 0,
+        );
         let fail = |msg: String| {
-            logger.log(fmi2Error, Category::StatusError, &format!("fmi2Instantiate: {msg}"));
+            logger.log(
+                fmi2Error,
+                Category::StatusError,
+                &format!("fmi2Instantiate: {msg}"),
+            );
             std::ptr::null_mut()
         };
         if instance_name.is_null() {
@@ -338,7 +378,10 @@ pub unsafe fn instantiate<M: Model>(
         match unsafe { c_str(fmu_guid) } {
             None => return fail(format!("fmuGUID is null or not UTF-8; expected '{guid}'")),
             Some(g) if g != guid => {
-                return fail(format!("wrong GUID '{g}': this binary of {} is '{guid}'", info.model_identifier))
+                return fail(format!(
+                    "wrong GUID '{g}': this binary of {} is '{guid}'",
+                    info.model_identifier
+                ))
             }
             Some(_) => {}
         }
@@ -389,7 +432,12 @@ pub unsafe fn free_instance<M: Model>(c: fmi2Component) {
 ///
 /// # Safety
 /// `categories` must point to `n` strings when `n > 0`.
-pub unsafe fn set_debug_logging<M: Model>(c: fmi2Component, logging_on: fmi2Boolean, n: usize, categories: *const fmi2String) -> fmi2Status {
+pub unsafe fn set_debug_logging<M: Model>(
+    c: fmi2Component,
+    logging_on: fmi2Boolean,
+    n: usize,
+    categories: *const fmi2String,
+) -> fmi2Status {
     let f = Function::SetDebugLogging;
     unsafe {
         entry::<M>(c, f, |inst| {
@@ -398,10 +446,17 @@ pub unsafe fn set_debug_logging<M: Model>(c: fmi2Component, logging_on: fmi2Bool
             for (i, &p) in cats.iter().enumerate() {
                 match c_str(p) {
                     Some(s) => names.push(s),
-                    None => return refused(format!("{}: categories[{i}] is null or not UTF-8", f.c_name())),
+                    None => {
+                        return refused(format!(
+                            "{}: categories[{i}] is null or not UTF-8",
+                            f.c_name()
+                        ))
+                    }
                 }
             }
-            inst.logger.set_debug_logging(logging_on != 0, &names).map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))
+            inst.logger
+                .set_debug_logging(logging_on != 0, &names)
+                .map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))
         })
     }
 }
@@ -422,10 +477,16 @@ pub unsafe fn setup_experiment<M: Model>(
     unsafe {
         entry::<M>(c, f, |inst| {
             if !start_time.is_finite() {
-                return refused(format!("{}: startTime {start_time} is not finite", f.c_name()));
+                return refused(format!(
+                    "{}: startTime {start_time} is not finite",
+                    f.c_name()
+                ));
             }
-            if stop_time_defined != 0 && !(stop_time >= start_time) {
-                return refused(format!("{}: stopTime {stop_time} is before startTime {start_time}", f.c_name()));
+            if stop_time_defined != 0 && (stop_time.is_nan() || stop_time < start_time) {
+                return refused(format!(
+                    "{}: stopTime {stop_time} is before startTime {start_time}",
+                    f.c_name()
+                ));
             }
             inst.start_time = start_time;
             inst.time = start_time;
@@ -458,7 +519,8 @@ pub unsafe fn exit_initialization_mode<M: Model>(c: fmi2Component) -> fmi2Status
     unsafe {
         entry::<M>(c, f, |inst| {
             let mut m = inst.model.clone();
-            m.commit(Phase::ExitInitialization).map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
+            m.commit(Phase::ExitInitialization)
+                .map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
             inst.model = m;
             inst.state = State::StepComplete;
             Ok(())
@@ -487,7 +549,8 @@ pub unsafe fn reset<M: Model>(c: fmi2Component) -> fmi2Status {
     let f = Function::Reset;
     unsafe {
         entry::<M>(c, f, |inst| {
-            inst.model = Instance::<M>::fresh_model(&inst.table).map_err(|e| Fail::Failed(format!("{}: {e}", f.c_name())))?;
+            inst.model = Instance::<M>::fresh_model(&inst.table)
+                .map_err(|e| Fail::Failed(format!("{}: {e}", f.c_name())))?;
             inst.time = 0.0;
             inst.start_time = 0.0;
             inst.state = State::Instantiated;
@@ -515,8 +578,13 @@ unsafe fn get_values<M: Model, T>(
             let out = slice_mut(value, nvr, f, "value")?;
             for (i, &r) in vrs.iter().enumerate() {
                 let v = inst.lookup(f, r, type_name)?;
-                out[i] = read(&inst.model, v.key)
-                    .map_err(|e| Fail::Refused(format!("{}: cannot read '{}' (vr {r}): {e}", f.c_name(), v.name)))?;
+                out[i] = read(&inst.model, v.key).map_err(|e| {
+                    Fail::Refused(format!(
+                        "{}: cannot read '{}' (vr {r}): {e}",
+                        f.c_name(),
+                        v.name
+                    ))
+                })?;
             }
             Ok(())
         })
@@ -528,6 +596,7 @@ unsafe fn get_values<M: Model, T>(
 ///
 /// # Safety
 /// `vr` and `value` must point to `nvr` elements when `nvr > 0`.
+#[allow(clippy::too_many_arguments)]
 unsafe fn set_values<M: Model, T: Copy>(
     c: fmi2Component,
     f: Function,
@@ -546,19 +615,34 @@ unsafe fn set_values<M: Model, T: Copy>(
             for (&r, &x) in vrs.iter().zip(vals) {
                 let v = inst.lookup(f, r, type_name)?;
                 if let Err(why) = v.settable(initialised) {
-                    return refused(format!("{}: variable '{}' (vr {r}) {why}", f.c_name(), v.name));
+                    return refused(format!(
+                        "{}: variable '{}' (vr {r}) {why}",
+                        f.c_name(),
+                        v.name
+                    ));
                 }
                 if let Err(why) = check(x) {
-                    return refused(format!("{}: variable '{}' (vr {r}): {why}", f.c_name(), v.name));
+                    return refused(format!(
+                        "{}: variable '{}' (vr {r}): {why}",
+                        f.c_name(),
+                        v.name
+                    ));
                 }
             }
             let mut m = inst.model.clone();
             for (&r, &x) in vrs.iter().zip(vals) {
                 let v = &inst.table[r as usize];
-                write(&mut m, v.key, x).map_err(|e| Fail::Refused(format!("{}: variable '{}' (vr {r}): {e}", f.c_name(), v.name)))?;
+                write(&mut m, v.key, x).map_err(|e| {
+                    Fail::Refused(format!(
+                        "{}: variable '{}' (vr {r}): {e}",
+                        f.c_name(),
+                        v.name
+                    ))
+                })?;
             }
             if initialised && nvr > 0 {
-                m.commit(Phase::BetweenSteps).map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
+                m.commit(Phase::BetweenSteps)
+                    .map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
             }
             inst.model = m;
             Ok(())
@@ -578,27 +662,65 @@ fn finite(x: f64) -> Result<(), String> {
 ///
 /// # Safety
 /// As [`get_values`].
-pub unsafe fn get_real<M: Model>(c: fmi2Component, vr: *const fmi2ValueReference, nvr: usize, value: *mut fmi2Real) -> fmi2Status {
-    unsafe { get_values::<M, f64>(c, Function::GetReal, vr, nvr, value, "Real", |m, k| m.get_real(k)) }
+pub unsafe fn get_real<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *mut fmi2Real,
+) -> fmi2Status {
+    unsafe {
+        get_values::<M, f64>(c, Function::GetReal, vr, nvr, value, "Real", |m, k| {
+            m.get_real(k)
+        })
+    }
 }
 
 /// `fmi2GetInteger`.
 ///
 /// # Safety
 /// As [`get_values`].
-pub unsafe fn get_integer<M: Model>(c: fmi2Component, vr: *const fmi2ValueReference, nvr: usize, value: *mut fmi2Integer) -> fmi2Status {
-    unsafe { get_values::<M, fmi2Integer>(c, Function::GetInteger, vr, nvr, value, "Integer", |m, k| m.get_integer(k)) }
+pub unsafe fn get_integer<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *mut fmi2Integer,
+) -> fmi2Status {
+    unsafe {
+        get_values::<M, fmi2Integer>(
+            c,
+            Function::GetInteger,
+            vr,
+            nvr,
+            value,
+            "Integer",
+            |m, k| m.get_integer(k),
+        )
+    }
 }
 
 /// `fmi2GetBoolean`.
 ///
 /// # Safety
 /// As [`get_values`].
-pub unsafe fn get_boolean<M: Model>(c: fmi2Component, vr: *const fmi2ValueReference, nvr: usize, value: *mut fmi2Boolean) -> fmi2Status {
+pub unsafe fn get_boolean<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *mut fmi2Boolean,
+) -> fmi2Status {
     unsafe {
-        get_values::<M, fmi2Boolean>(c, Function::GetBoolean, vr, nvr, value, "Boolean", |m, k| {
-            m.get_boolean(k).map(|b| if b { fmi2True } else { fmi2False })
-        })
+        get_values::<M, fmi2Boolean>(
+            c,
+            Function::GetBoolean,
+            vr,
+            nvr,
+            value,
+            "Boolean",
+            |m, k| {
+                m.get_boolean(k)
+                    .map(|b| if b { fmi2True } else { fmi2False })
+            },
+        )
     }
 }
 
@@ -606,40 +728,113 @@ pub unsafe fn get_boolean<M: Model>(c: fmi2Component, vr: *const fmi2ValueRefere
 ///
 /// # Safety
 /// As [`get_values`].
-pub unsafe fn get_string<M: Model>(c: fmi2Component, vr: *const fmi2ValueReference, nvr: usize, value: *mut fmi2String) -> fmi2Status {
-    unsafe { get_values::<M, fmi2String>(c, Function::GetString, vr, nvr, value, "String", |_, _| Err("no String variables".into())) }
+pub unsafe fn get_string<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *mut fmi2String,
+) -> fmi2Status {
+    unsafe {
+        get_values::<M, fmi2String>(c, Function::GetString, vr, nvr, value, "String", |_, _| {
+            Err("no String variables".into())
+        })
+    }
 }
 
 /// `fmi2SetReal`: NaN and infinite values are refused.
 ///
 /// # Safety
 /// As [`set_values`].
-pub unsafe fn set_real<M: Model>(c: fmi2Component, vr: *const fmi2ValueReference, nvr: usize, value: *const fmi2Real) -> fmi2Status {
-    unsafe { set_values::<M, f64>(c, Function::SetReal, vr, nvr, value, "Real", finite, |m, k, x| m.set_real(k, x)) }
+pub unsafe fn set_real<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *const fmi2Real,
+) -> fmi2Status {
+    unsafe {
+        set_values::<M, f64>(
+            c,
+            Function::SetReal,
+            vr,
+            nvr,
+            value,
+            "Real",
+            finite,
+            |m, k, x| m.set_real(k, x),
+        )
+    }
 }
 
 /// `fmi2SetInteger`.
 ///
 /// # Safety
 /// As [`set_values`].
-pub unsafe fn set_integer<M: Model>(c: fmi2Component, vr: *const fmi2ValueReference, nvr: usize, value: *const fmi2Integer) -> fmi2Status {
-    unsafe { set_values::<M, fmi2Integer>(c, Function::SetInteger, vr, nvr, value, "Integer", |_| Ok(()), |m, k, x| m.set_integer(k, x)) }
+pub unsafe fn set_integer<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *const fmi2Integer,
+) -> fmi2Status {
+    unsafe {
+        set_values::<M, fmi2Integer>(
+            c,
+            Function::SetInteger,
+            vr,
+            nvr,
+            value,
+            "Integer",
+            |_| Ok(()),
+            |m, k, x| m.set_integer(k, x),
+        )
+    }
 }
 
 /// `fmi2SetBoolean`.
 ///
 /// # Safety
 /// As [`set_values`].
-pub unsafe fn set_boolean<M: Model>(c: fmi2Component, vr: *const fmi2ValueReference, nvr: usize, value: *const fmi2Boolean) -> fmi2Status {
-    unsafe { set_values::<M, fmi2Boolean>(c, Function::SetBoolean, vr, nvr, value, "Boolean", |_| Ok(()), |m, k, x| m.set_boolean(k, x != 0)) }
+pub unsafe fn set_boolean<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *const fmi2Boolean,
+) -> fmi2Status {
+    unsafe {
+        set_values::<M, fmi2Boolean>(
+            c,
+            Function::SetBoolean,
+            vr,
+            nvr,
+            value,
+            "Boolean",
+            |_| Ok(()),
+            |m, k, x| m.set_boolean(k, x != 0),
+        )
+    }
 }
 
 /// `fmi2SetString`: no String variables.
 ///
 /// # Safety
 /// As [`set_values`].
-pub unsafe fn set_string<M: Model>(c: fmi2Component, vr: *const fmi2ValueReference, nvr: usize, value: *const fmi2String) -> fmi2Status {
-    unsafe { set_values::<M, fmi2String>(c, Function::SetString, vr, nvr, value, "String", |_| Ok(()), |_, _, _| Err("no String variables".into())) }
+pub unsafe fn set_string<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *const fmi2String,
+) -> fmi2Status {
+    unsafe {
+        set_values::<M, fmi2String>(
+            c,
+            Function::SetString,
+            vr,
+            nvr,
+            value,
+            "String",
+            |_| Ok(()),
+            |_, _, _| Err("no String variables".into()),
+        )
+    }
 }
 
 /// `fmi2GetFMUstate`: a new state, or an update of `*state` if it is one of this instance's.
@@ -651,14 +846,20 @@ pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate
     unsafe {
         entry::<M>(c, f, |inst| {
             if state.is_null() {
-                return refused(format!("{}: argument FMUstate is a null pointer", f.c_name()));
+                return refused(format!(
+                    "{}: argument FMUstate is a null pointer",
+                    f.c_name()
+                ));
             }
             let bytes = inst.encode_state();
             let existing = *state as *mut SavedState;
             if !existing.is_null() && inst.saved.contains(&existing) {
                 (*existing).bytes = bytes;
             } else {
-                let p = Box::into_raw(Box::new(SavedState { cookie: COOKIE, bytes }));
+                let p = Box::into_raw(Box::new(SavedState {
+                    cookie: COOKIE,
+                    bytes,
+                }));
                 inst.saved.push(p);
                 *state = p as fmi2FMUstate;
             }
@@ -679,7 +880,9 @@ pub unsafe fn set_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate) -> 
             if (*p).cookie != COOKIE {
                 return refused(format!("{}: FMUstate is corrupted", f.c_name()));
             }
-            let (st, time, start, model) = inst.decode_state(&(*p).bytes).map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
+            let (st, time, start, model) = inst
+                .decode_state(&(*p).bytes)
+                .map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
             inst.state = st;
             inst.time = time;
             inst.start_time = start;
@@ -705,7 +908,10 @@ pub unsafe fn free_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstat
     unsafe {
         entry::<M>(c, f, |inst| {
             if state.is_null() {
-                return refused(format!("{}: argument FMUstate is a null pointer", f.c_name()));
+                return refused(format!(
+                    "{}: argument FMUstate is a null pointer",
+                    f.c_name()
+                ));
             }
             if (*state).is_null() {
                 return Ok(()); // freeing nothing is allowed
@@ -723,7 +929,11 @@ pub unsafe fn free_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstat
 ///
 /// # Safety
 /// `size` must be null or writable.
-pub unsafe fn serialized_fmu_state_size<M: Model>(c: fmi2Component, state: fmi2FMUstate, size: *mut usize) -> fmi2Status {
+pub unsafe fn serialized_fmu_state_size<M: Model>(
+    c: fmi2Component,
+    state: fmi2FMUstate,
+    size: *mut usize,
+) -> fmi2Status {
     let f = Function::SerializedFMUstateSize;
     unsafe {
         entry::<M>(c, f, |inst| {
@@ -741,14 +951,23 @@ pub unsafe fn serialized_fmu_state_size<M: Model>(c: fmi2Component, state: fmi2F
 ///
 /// # Safety
 /// `buf` must point to `size` writable bytes.
-pub unsafe fn serialize_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate, buf: *mut fmi2Byte, size: usize) -> fmi2Status {
+pub unsafe fn serialize_fmu_state<M: Model>(
+    c: fmi2Component,
+    state: fmi2FMUstate,
+    buf: *mut fmi2Byte,
+    size: usize,
+) -> fmi2Status {
     let f = Function::SerializeFMUstate;
     unsafe {
         entry::<M>(c, f, |inst| {
             let p = inst.tracked(state).map_err(|e| prefix(f, e))?;
             let bytes = &(*p).bytes;
             if size < bytes.len() {
-                return refused(format!("{}: buffer of {size} bytes is too small, need {}", f.c_name(), bytes.len()));
+                return refused(format!(
+                    "{}: buffer of {size} bytes is too small, need {}",
+                    f.c_name(),
+                    bytes.len()
+                ));
             }
             let out = slice_mut(buf as *mut u8, size, f, "serializedState")?;
             out[..bytes.len()].copy_from_slice(bytes);
@@ -762,23 +981,38 @@ pub unsafe fn serialize_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstat
 ///
 /// # Safety
 /// `buf` must point to `size` readable bytes; `state` must be null or writable.
-pub unsafe fn deserialize_fmu_state<M: Model>(c: fmi2Component, buf: *const fmi2Byte, size: usize, state: *mut fmi2FMUstate) -> fmi2Status {
+pub unsafe fn deserialize_fmu_state<M: Model>(
+    c: fmi2Component,
+    buf: *const fmi2Byte,
+    size: usize,
+    state: *mut fmi2FMUstate,
+) -> fmi2Status {
     let f = Function::DeSerializeFMUstate;
     unsafe {
         entry::<M>(c, f, |inst| {
             if state.is_null() {
-                return refused(format!("{}: argument FMUstate is a null pointer", f.c_name()));
+                return refused(format!(
+                    "{}: argument FMUstate is a null pointer",
+                    f.c_name()
+                ));
             }
             if buf.is_null() {
-                return refused(format!("{}: argument serializedState is a null pointer", f.c_name()));
+                return refused(format!(
+                    "{}: argument serializedState is a null pointer",
+                    f.c_name()
+                ));
             }
             let bytes = slice(buf as *const u8, size, f, "serializedState")?;
-            inst.decode_state(bytes).map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
+            inst.decode_state(bytes)
+                .map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
             let existing = *state as *mut SavedState;
             if !existing.is_null() && inst.saved.contains(&existing) {
                 (*existing).bytes = bytes.to_vec();
             } else {
-                let p = Box::into_raw(Box::new(SavedState { cookie: COOKIE, bytes: bytes.to_vec() }));
+                let p = Box::into_raw(Box::new(SavedState {
+                    cookie: COOKIE,
+                    bytes: bytes.to_vec(),
+                }));
                 inst.saved.push(p);
                 *state = p as fmi2FMUstate;
             }
@@ -788,7 +1022,10 @@ pub unsafe fn deserialize_fmu_state<M: Model>(c: fmi2Component, buf: *const fmi2
 }
 
 fn unsupported(f: Function, what: &str) -> Outcome {
-    refused(format!("{}: not supported by this FMU ({what})", f.c_name()))
+    refused(format!(
+        "{}: not supported by this FMU ({what})",
+        f.c_name()
+    ))
 }
 
 /// `fmi2GetDirectionalDerivative`: not supported (`providesDirectionalDerivative="false"`).
@@ -805,7 +1042,11 @@ pub unsafe fn get_directional_derivative<M: Model>(
     _dv_unknown: *mut fmi2Real,
 ) -> fmi2Status {
     let f = Function::GetDirectionalDerivative;
-    unsafe { entry::<M>(c, f, |_| unsupported(f, "providesDirectionalDerivative=\"false\"")) }
+    unsafe {
+        entry::<M>(c, f, |_| {
+            unsupported(f, "providesDirectionalDerivative=\"false\"")
+        })
+    }
 }
 
 /// `fmi2SetRealInputDerivatives`: not supported (`canInterpolateInputs="false"`).
@@ -843,7 +1084,12 @@ pub unsafe fn get_real_output_derivatives<M: Model>(
 ///
 /// # Safety
 /// `c` as in [`entry`].
-pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_set_prior: fmi2Boolean) -> fmi2Status {
+pub unsafe fn do_step<M: Model>(
+    c: fmi2Component,
+    t: fmi2Real,
+    h: fmi2Real,
+    _no_set_prior: fmi2Boolean,
+) -> fmi2Status {
     let f = Function::DoStep;
     unsafe {
         entry::<M>(c, f, |inst| {
@@ -860,7 +1106,12 @@ pub unsafe fn do_step<M: Model>(c: fmi2Component, t: fmi2Real, h: fmi2Real, _no_
                     inst.time
                 ));
             }
-            inst.model.do_step(t, h).map_err(|e| Fail::Failed(format!("{}: step from t = {t} over h = {h} failed: {e}", f.c_name())))?;
+            inst.model.do_step(t, h).map_err(|e| {
+                Fail::Failed(format!(
+                    "{}: step from t = {t} over h = {h} failed: {e}",
+                    f.c_name()
+                ))
+            })?;
             inst.time = t + h;
             Ok(())
         })
@@ -880,7 +1131,13 @@ pub unsafe fn cancel_step<M: Model>(c: fmi2Component) -> fmi2Status {
 ///
 /// # Safety
 /// `value` must be null or writable.
-unsafe fn status_value<M: Model, T>(c: fmi2Component, f: Function, kind: fmi2StatusKind, value: *mut T, read: impl Fn(&Instance<M>, fmi2StatusKind) -> Option<T>) -> fmi2Status {
+unsafe fn status_value<M: Model, T>(
+    c: fmi2Component,
+    f: Function,
+    kind: fmi2StatusKind,
+    value: *mut T,
+    read: impl Fn(&Instance<M>, fmi2StatusKind) -> Option<T>,
+) -> fmi2Status {
     unsafe {
         entry::<M>(c, f, |inst| {
             if value.is_null() {
@@ -904,7 +1161,11 @@ unsafe fn status_value<M: Model, T>(c: fmi2Component, f: Function, kind: fmi2Sta
 ///
 /// # Safety
 /// As [`status_value`].
-pub unsafe fn get_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut fmi2Status) -> fmi2Status {
+pub unsafe fn get_status<M: Model>(
+    c: fmi2Component,
+    kind: fmi2StatusKind,
+    value: *mut fmi2Status,
+) -> fmi2Status {
     unsafe { status_value::<M, fmi2Status>(c, Function::GetStatus, kind, value, |_, _| None) }
 }
 
@@ -912,9 +1173,15 @@ pub unsafe fn get_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value
 ///
 /// # Safety
 /// As [`status_value`].
-pub unsafe fn get_real_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut fmi2Real) -> fmi2Status {
+pub unsafe fn get_real_status<M: Model>(
+    c: fmi2Component,
+    kind: fmi2StatusKind,
+    value: *mut fmi2Real,
+) -> fmi2Status {
     unsafe {
-        status_value::<M, f64>(c, Function::GetRealStatus, kind, value, |inst, k| (k == fmi2LastSuccessfulTime).then_some(inst.time))
+        status_value::<M, f64>(c, Function::GetRealStatus, kind, value, |inst, k| {
+            (k == fmi2LastSuccessfulTime).then_some(inst.time)
+        })
     }
 }
 
@@ -922,17 +1189,29 @@ pub unsafe fn get_real_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, 
 ///
 /// # Safety
 /// As [`status_value`].
-pub unsafe fn get_integer_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut fmi2Integer) -> fmi2Status {
-    unsafe { status_value::<M, fmi2Integer>(c, Function::GetIntegerStatus, kind, value, |_, _| None) }
+pub unsafe fn get_integer_status<M: Model>(
+    c: fmi2Component,
+    kind: fmi2StatusKind,
+    value: *mut fmi2Integer,
+) -> fmi2Status {
+    unsafe {
+        status_value::<M, fmi2Integer>(c, Function::GetIntegerStatus, kind, value, |_, _| None)
+    }
 }
 
 /// `fmi2GetBooleanStatus`: `fmi2Terminated` is always false (the slave never asks to stop).
 ///
 /// # Safety
 /// As [`status_value`].
-pub unsafe fn get_boolean_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut fmi2Boolean) -> fmi2Status {
+pub unsafe fn get_boolean_status<M: Model>(
+    c: fmi2Component,
+    kind: fmi2StatusKind,
+    value: *mut fmi2Boolean,
+) -> fmi2Status {
     unsafe {
-        status_value::<M, fmi2Boolean>(c, Function::GetBooleanStatus, kind, value, |_, k| (k == fmi2Terminated).then_some(fmi2False))
+        status_value::<M, fmi2Boolean>(c, Function::GetBooleanStatus, kind, value, |_, k| {
+            (k == fmi2Terminated).then_some(fmi2False)
+        })
     }
 }
 
@@ -940,6 +1219,10 @@ pub unsafe fn get_boolean_status<M: Model>(c: fmi2Component, kind: fmi2StatusKin
 ///
 /// # Safety
 /// As [`status_value`].
-pub unsafe fn get_string_status<M: Model>(c: fmi2Component, kind: fmi2StatusKind, value: *mut fmi2String) -> fmi2Status {
+pub unsafe fn get_string_status<M: Model>(
+    c: fmi2Component,
+    kind: fmi2StatusKind,
+    value: *mut fmi2String,
+) -> fmi2Status {
     unsafe { status_value::<M, fmi2String>(c, Function::GetStringStatus, kind, value, |_, _| None) }
 }

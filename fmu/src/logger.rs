@@ -26,8 +26,13 @@ pub enum Category {
 
 impl Category {
     /// All categories, in the order of `<LogCategories>`.
-    pub const ALL: [Category; 5] =
-        [Category::StatusWarning, Category::StatusError, Category::StatusFatal, Category::Calls, Category::All];
+    pub const ALL: [Category; 5] = [
+        Category::StatusWarning,
+        Category::StatusError,
+        Category::StatusFatal,
+        Category::Calls,
+        Category::All,
+    ];
 
     /// Name in `modelDescription.xml` and in `fmi2SetDebugLogging`.
     pub fn name(self) -> &'static str {
@@ -43,7 +48,9 @@ impl Category {
     /// Description in `modelDescription.xml`.
     pub fn description(self) -> &'static str {
         match self {
-            Category::StatusWarning => "Calls that return fmi2Warning or fmi2Discard, with the reason",
+            Category::StatusWarning => {
+                "Calls that return fmi2Warning or fmi2Discard, with the reason"
+            }
             Category::StatusError => "Calls that return fmi2Error, with the reason (always logged)",
             Category::StatusFatal => "Calls that return fmi2Fatal, with the reason (always logged)",
             Category::Calls => "Every FMI function call with its arguments",
@@ -88,8 +95,18 @@ const EVERY: u8 = 0b1_1111;
 
 impl Logger {
     /// A logger for instance `instance_name`; `logging_on` enables all debug categories.
-    pub fn new(callback: fmi2CallbackLogger, env: fmi2ComponentEnvironment, instance_name: CString, logging_on: bool) -> Self {
-        Self { callback, env, instance_name, enabled: if logging_on { EVERY } else { 0 } }
+    pub fn new(
+        callback: fmi2CallbackLogger,
+        env: fmi2ComponentEnvironment,
+        instance_name: CString,
+        logging_on: bool,
+    ) -> Self {
+        Self {
+            callback,
+            env,
+            instance_name,
+            enabled: if logging_on { EVERY } else { 0 },
+        }
     }
 
     /// The instance name given to `fmi2Instantiate`.
@@ -99,7 +116,11 @@ impl Logger {
 
     /// Applies `fmi2SetDebugLogging`: with no categories, all are switched; otherwise only the
     /// named ones. An unknown name is refused before anything changes.
-    pub fn set_debug_logging(&mut self, logging_on: bool, categories: &[&str]) -> Result<(), String> {
+    pub fn set_debug_logging(
+        &mut self,
+        logging_on: bool,
+        categories: &[&str],
+    ) -> Result<(), String> {
         let mut bits = 0u8;
         for name in categories {
             match Category::from_name(name) {
@@ -134,13 +155,22 @@ impl Logger {
         if !self.enabled(category) {
             return;
         }
-        let Some(callback) = self.callback else { return };
+        let Some(callback) = self.callback else {
+            return;
+        };
         // A message with an interior NUL is cut there rather than dropped.
         let text = CString::new(message.split('\0').next().unwrap_or_default()).unwrap_or_default();
         // SAFETY: the callback was given by the importer in fmi2Instantiate for this instance;
         // every pointer passed is a valid NUL-terminated string that outlives the call.
         unsafe {
-            callback(self.env, self.instance_name.as_ptr(), status, category.c_name().as_ptr(), c"%s".as_ptr(), text.as_ptr());
+            callback(
+                self.env,
+                self.instance_name.as_ptr(),
+                status,
+                category.c_name().as_ptr(),
+                c"%s".as_ptr(),
+                text.as_ptr(),
+            );
         }
     }
 }
@@ -151,7 +181,12 @@ mod tests {
 
     #[test]
     fn filtering() {
-        let mut l = Logger::new(None, std::ptr::null_mut(), CString::new("x").unwrap(), false);
+        let mut l = Logger::new(
+            None,
+            std::ptr::null_mut(),
+            CString::new("x").unwrap(),
+            false,
+        );
         assert!(l.enabled(Category::StatusError));
         assert!(!l.enabled(Category::Calls));
         l.set_debug_logging(true, &["logCalls"]).unwrap();
@@ -162,7 +197,10 @@ mod tests {
         l.set_debug_logging(false, &["logStatusWarning"]).unwrap();
         assert!(!l.enabled(Category::StatusWarning));
         assert!(l.enabled(Category::Calls));
-        assert!(l.set_debug_logging(false, &["nope"]).unwrap_err().contains("unknown log category 'nope'"));
+        assert!(l
+            .set_debug_logging(false, &["nope"])
+            .unwrap_err()
+            .contains("unknown log category 'nope'"));
         assert!(l.enabled(Category::Calls), "a refused call changes nothing");
         l.set_debug_logging(false, &[]).unwrap();
         assert!(!l.enabled(Category::Calls));

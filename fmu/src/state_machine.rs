@@ -54,9 +54,19 @@ impl State {
     /// Decodes a saved state's byte, `None` for an unknown value.
     pub fn from_u8(v: u8) -> Option<State> {
         use State::*;
-        [Instantiated, InitializationMode, StepComplete, StepInProgress, StepFailed, StepCanceled, Terminated, Error, Fatal]
-            .into_iter()
-            .find(|s| *s as u8 == v)
+        [
+            Instantiated,
+            InitializationMode,
+            StepComplete,
+            StepInProgress,
+            StepFailed,
+            StepCanceled,
+            Terminated,
+            Error,
+            Fatal,
+        ]
+        .into_iter()
+        .find(|s| *s as u8 == v)
     }
 }
 
@@ -119,7 +129,14 @@ const ALL_BUT_FATAL: u16 = mask(&[
     Error,
 ]);
 const ANY: u16 = ALL_BUT_FATAL | Fatal.bit();
-const GETTABLE: u16 = mask(&[InitializationMode, StepComplete, StepFailed, StepCanceled, Terminated, Error]);
+const GETTABLE: u16 = mask(&[
+    InitializationMode,
+    StepComplete,
+    StepFailed,
+    StepCanceled,
+    Terminated,
+    Error,
+]);
 const SETTABLE: u16 = mask(&[Instantiated, InitializationMode, StepComplete]);
 const STATE_OPS: u16 = mask(&[
     Instantiated,
@@ -188,10 +205,14 @@ impl Function {
             SerializedFMUstateSize | SerializeFMUstate | DeSerializeFMUstate => STATE_OPS,
             GetDirectionalDerivative => GETTABLE,
             SetRealInputDerivatives => SETTABLE,
-            GetRealOutputDerivatives => mask(&[StepComplete, StepFailed, StepCanceled, Terminated, Error]),
+            GetRealOutputDerivatives => {
+                mask(&[StepComplete, StepFailed, StepCanceled, Terminated, Error])
+            }
             DoStep => StepComplete.bit(),
             CancelStep => StepInProgress.bit(),
-            GetStatus | GetRealStatus | GetIntegerStatus | GetBooleanStatus | GetStringStatus => STATUS,
+            GetStatus | GetRealStatus | GetIntegerStatus | GetBooleanStatus | GetStringStatus => {
+                STATUS
+            }
         }
     }
 

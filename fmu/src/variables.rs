@@ -165,7 +165,10 @@ impl<K> TableBuilder<K> {
 
 /// A real-valued variable with a unit and a start value.
 pub fn real(unit: Option<&'static str>, start: f64) -> Kind {
-    Kind::Real { unit, start: Some(start) }
+    Kind::Real {
+        unit,
+        start: Some(start),
+    }
 }
 
 /// A calculated real output.

@@ -28,13 +28,19 @@ struct Options {
 const USAGE: &str = "usage: cargo xtask fmu [--joints N] [--out DIR] [--debug]";
 
 fn parse(args: &[String]) -> Result<Options, String> {
-    let mut o = Options { joints: 2, out: None, release: true };
+    let mut o = Options {
+        joints: 2,
+        out: None,
+        release: true,
+    };
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
             "--joints" => {
                 let v = it.next().ok_or("--joints needs a value")?;
-                o.joints = v.parse().map_err(|_| format!("--joints: '{v}' is not a number"))?;
+                o.joints = v
+                    .parse()
+                    .map_err(|_| format!("--joints: '{v}' is not a number"))?;
                 if !(1..=64).contains(&o.joints) {
                     return Err(format!("--joints: {} is out of range 1..=64", o.joints));
                 }
@@ -48,18 +54,27 @@ fn parse(args: &[String]) -> Result<Options, String> {
 }
 
 fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("xtask lives in the workspace").to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives in the workspace")
+        .to_path_buf()
 }
 
 fn target_dir(root: &Path) -> PathBuf {
-    std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root.join("target"))
+    std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"))
 }
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), String> {
     let dir = path.parent().ok_or("path has no parent")?;
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let tmp = dir.join(format!(".{}.tmp{}", path.file_name().and_then(|n| n.to_str()).unwrap_or("file"), std::process::id()));
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        path.file_name().and_then(|n| n.to_str()).unwrap_or("file"),
+        std::process::id()
+    ));
     std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
     std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
 }
@@ -85,7 +100,9 @@ fn build(root: &Path, fmu: &Fmu, release: bool) -> Result<PathBuf, String> {
     if !status.success() {
         return Err(format!("cargo build -p {} failed", fmu.package));
     }
-    let lib = target_dir(root).join(if release { "release" } else { "debug" }).join(format!("lib{}.so", fmu.id));
+    let lib = target_dir(root)
+        .join(if release { "release" } else { "debug" })
+        .join(format!("lib{}.so", fmu.id));
     if lib.exists() {
         Ok(lib)
     } else {
@@ -103,13 +120,15 @@ fn package(out: &Path, fmu: &Fmu, lib: &Path) -> Result<PathBuf, String> {
     let mut buf = std::io::Cursor::new(Vec::new());
     {
         let mut z = zip::ZipWriter::new(&mut buf);
-        let opts = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+        let opts = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated);
         let err = |e: zip::result::ZipError| format!("zip: {e}");
         z.start_file("modelDescription.xml", opts).map_err(err)?;
         z.write_all(fmu.xml.as_bytes()).map_err(|e| e.to_string())?;
         z.add_directory("binaries/", opts).map_err(err)?;
         z.add_directory("binaries/linux64/", opts).map_err(err)?;
-        z.start_file(so_name.as_str(), opts.unix_permissions(0o755)).map_err(err)?;
+        z.start_file(so_name.as_str(), opts.unix_permissions(0o755))
+            .map_err(err)?;
         z.write_all(&so).map_err(|e| e.to_string())?;
         z.finish().map_err(err)?;
     }
@@ -120,19 +139,28 @@ fn package(out: &Path, fmu: &Fmu, lib: &Path) -> Result<PathBuf, String> {
 
 fn fmu(o: &Options) -> Result<(), String> {
     let root = workspace_root();
-    let out = o.out.clone().unwrap_or_else(|| target_dir(&root).join("fmu"));
+    let out = o
+        .out
+        .clone()
+        .unwrap_or_else(|| target_dir(&root).join("fmu"));
     let n = o.joints;
     let fmus = [
         Fmu {
             package: "ofpid-fmu-controller",
             id: ofpid_fmu::controller::MODEL_IDENTIFIER.into(),
-            xml: ofpid_fmu::description::model_description(&ofpid_fmu::controller::info(n), &ofpid_fmu::controller::variables(n)),
+            xml: ofpid_fmu::description::model_description(
+                &ofpid_fmu::controller::info(n),
+                &ofpid_fmu::controller::variables(n),
+            ),
             env: vec![("OFPID_FMU_JOINTS", n.to_string())],
         },
         Fmu {
             package: "ofpid-fmu-arm2",
             id: ofpid_fmu::arm::MODEL_IDENTIFIER.into(),
-            xml: ofpid_fmu::description::model_description(&ofpid_fmu::arm::info(), &ofpid_fmu::arm::variables()),
+            xml: ofpid_fmu::description::model_description(
+                &ofpid_fmu::arm::info(),
+                &ofpid_fmu::arm::variables(),
+            ),
             env: vec![],
         },
     ];

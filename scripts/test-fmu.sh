@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# test-fmu.sh - the FMU tests that need an outside importer (called by scripts/test.sh).
+#
+# 1. a Python virtual environment at .venv with FMPy and pytest (pinned versions,
+#    fmu/python-tests/requirements.txt)
+# 2. cargo xtask fmu: builds and packs target/fmu/OfpidController.fmu and OfpidArm2.fmu
+# 3. the `ofpid` binary, whose `simulate --csv` is the in-process reference trajectory
+# 4. `fmpy validate` (must report no problems) and `fmpy simulate` for both FMUs
+# 5. pytest fmu/python-tests: co-simulation through FMPy's FMU2Slave API against
+#    `ofpid simulate` (1e-9 rad), FMPy's SSP runner as a second master, variable steps
+# The Rust misuse and end-to-end tests of the FMUs run with `cargo test` (ofpid-fmu, ofpid-tests).
+# Nothing is skipped: a missing FMPy or FMU fails the run (pytest exits 5 if no test ran).
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+step() { printf '\n==== %s\n' "$*"; }
+
+step "Python environment (.venv)"
+if [ ! -x .venv/bin/python ]; then
+    python3 -m venv .venv
+fi
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -r fmu/python-tests/requirements.txt
+
+step "build and pack the FMUs (cargo xtask fmu)"
+cargo xtask fmu
+cargo build --release --quiet -p ofpid-cli
+
+export OFPID_FMU_DIR="$PWD/target/fmu"
+export OFPID_BIN="$PWD/target/release/ofpid"
+for fmu in OfpidController OfpidArm2; do
+    step "fmpy validate $fmu.fmu"
+    out=$(.venv/bin/fmpy validate "$OFPID_FMU_DIR/$fmu.fmu")
+    echo "$out"
+    grep -q "No problems found" <<<"$out"
+    step "fmpy simulate $fmu.fmu"
+    .venv/bin/fmpy simulate "$OFPID_FMU_DIR/$fmu.fmu" --output-file "$OFPID_FMU_DIR/$fmu-simulate.csv"
+    test -s "$OFPID_FMU_DIR/$fmu-simulate.csv"
+done
+
+step "pytest fmu/python-tests"
+.venv/bin/python -m pytest -q fmu/python-tests
