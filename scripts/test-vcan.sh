@@ -26,5 +26,5 @@ bash scripts/vcan-vm.sh --setup
 cargo build --release -p ofpid-cli --quiet
 export OFPID_BIN=$repo/target/release/ofpid
 export CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER="$repo/scripts/vcan-vm.sh --ifaces vcan0,vcan1,vcan2,vcan3 --"
-# the library's unit tests run in the guest too (harmless, and proves the runner works)
+# one guest per test binary; the tests inside a binary use distinct interfaces
 cargo test --release -p ofpid-can --features vcan_tests --test 'vcan_*' "$@"

@@ -158,3 +158,46 @@ pub fn read_log(p: &Path) -> Vec<(f64, String, u32, Vec<u8>)> {
         })
         .collect()
 }
+
+/// The `ofpid` binary built by scripts/test-vcan.sh (`OFPID_BIN`), or one in target/.
+pub fn ofpid_bin() -> PathBuf {
+    if let Some(p) = std::env::var_os("OFPID_BIN") {
+        return PathBuf::from(p);
+    }
+    for profile in ["release", "debug"] {
+        let p = repo().join("target").join(profile).join("ofpid");
+        if p.exists() {
+            return p;
+        }
+    }
+    panic!("no ofpid binary: set OFPID_BIN or `cargo build -p ofpid-cli` (scripts/test-vcan.sh does)");
+}
+
+/// A child process that gets SIGTERM (then is waited for) when dropped.
+pub struct Proc(pub std::process::Child);
+
+impl Proc {
+    pub fn spawn(cmd: &mut std::process::Command) -> Proc {
+        Proc(cmd.spawn().unwrap_or_else(|e| panic!("cannot start {cmd:?}: {e}")))
+    }
+
+    /// SIGTERM, then the exit status.
+    pub fn terminate(mut self) -> std::process::ExitStatus {
+        self.signal(libc::SIGTERM);
+        let s = self.0.wait().unwrap();
+        std::mem::forget(self);
+        s
+    }
+
+    fn signal(&mut self, sig: i32) {
+        // SAFETY: kill(2) on our own child's pid
+        unsafe { libc::kill(self.0.id() as i32, sig) };
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.signal(libc::SIGTERM);
+        let _ = self.0.wait();
+    }
+}
