@@ -140,6 +140,10 @@ impl Logger {
         if logging_on {
             self.enabled = if categories.is_empty() { EVERY } else { bits };
         } else {
+            if self.enabled & Category::All.bit() != 0 {
+                // "everything" minus the named categories
+                self.enabled = EVERY & !Category::All.bit();
+            }
             self.enabled &= !bits;
         }
         Ok(())
