@@ -132,7 +132,7 @@ fn configure(args: &SimulateArgs) -> anyhow::Result<Config> {
     if !(args.plot_span.is_finite() && args.plot_span > 0.0) {
         bail!("--plot-span {}: must be finite and > 0", args.plot_span);
     }
-    cfg.validate().context("after the command-line options")?;
+    cfg.validate()?;
     Ok(cfg)
 }
 

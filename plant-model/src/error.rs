@@ -42,12 +42,12 @@ pub(crate) fn finite(field: &'static str, v: &[f64]) -> Result<(), ConfigError> 
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum SimError {
     /// A setting of one configuration section is refused.
-    #[error("[{section}] {source}")]
+    #[error("[{section}] {error}")]
     Config {
         /// Configuration section: `controller`, `plant`, `sensor`, `actuator` or `simulation`.
         section: &'static str,
-        /// The refused field.
-        source: ConfigError,
+        /// The refused field, its value and the reason.
+        error: ConfigError,
     },
     /// The regulator refused a measurement (NaN or infinite position).
     #[error("regulator: {0}")]
@@ -69,6 +69,6 @@ pub enum SimError {
 impl SimError {
     /// Tags a parameter error with its configuration section.
     pub fn config(section: &'static str) -> impl FnOnce(ConfigError) -> SimError {
-        move |source| SimError::Config { section, source }
+        move |error| SimError::Config { section, error }
     }
 }

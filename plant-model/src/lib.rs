@@ -14,6 +14,7 @@
 
 pub mod actuator;
 pub mod arm;
+pub mod bounds;
 pub mod closed_loop;
 pub mod error;
 pub mod metrics;

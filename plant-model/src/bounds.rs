@@ -1,0 +1,367 @@
+//! Bounds of a [`Plant`]'s dynamics over its joint space, for the stability conditions
+//! (20)-(24) of the paper ([`ofpid_core::conditions`]), and gain design for a plant.
+//!
+//! * `lambda_m(M)`, `lambda_M(M)`: eigenvalues of `M(q)` sampled on a grid over the torus
+//!   `[0, 2 pi)^N` (revolute joints: `M` is periodic), widened by a margin of 1.5 times the
+//!   largest change between neighbouring grid points times `sqrt(N)/2` (the farthest any `q`
+//!   is from a grid point, in grid steps), so the bounds hold between the points too.
+//! * `C_M` with `|C(q, x)| <= C_M |x|`: `C` is linear in `x`, so per `q` the supremum over the
+//!   unit sphere is sampled (N <= 3: a lattice of directions, plus 2 %) or bounded by
+//!   `sqrt(sum_k |C(q, e_k)|^2)` (any N, rigorous by Cauchy-Schwarz); then the same `q` margin.
+//! * (23)/(24): a [`Plant`] is a [`GravityModel`]; the core evaluates them on a grid of `dq`
+//!   around `q_d` plus an analytic tail ([`ofpid_core::conditions::gravity_conditions`]).
+//!
+//! [`arm_bounds_analytic`] gives the two-link arm's bounds from closed forms, as a cross-check.
+//! [`design_for_settling`] wraps the core designer and verifies the settling time by simulation.
+
+use crate::arm::{ArmParams, TwoLinkArm};
+use crate::closed_loop::{simulate, SimResult, SimSettings};
+use crate::error::SimError;
+use crate::plant::Plant;
+use crate::{ActuatorConfig, Matrix, SensorConfig, Vector};
+use nalgebra::DMatrix;
+use ofpid_core::conditions::{self, for_each_index, Conditions, Design, DesignError, Gravity, GravityModel, GridSpec, RobotBounds, Wishes};
+use ofpid_core::RegulatorConfig;
+
+/// A plant seen as the gravity model of (23)/(24).
+#[derive(Debug, Clone, Copy)]
+pub struct PlantGravity<'a, P>(pub &'a P);
+
+impl<P: Plant<N>, const N: usize> GravityModel<N> for PlantGravity<'_, P> {
+    fn gravity(&self, q: &Vector<N>) -> Vector<N> {
+        self.0.gravity(q)
+    }
+    fn potential(&self, q: &Vector<N>) -> f64 {
+        self.0.potential_energy(q)
+    }
+}
+
+/// Sampled bounds of a plant, with what was sampled and the margin added.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampledBounds<const N: usize> {
+    /// The bounds with margins, for the conditions.
+    pub bounds: RobotBounds<N>,
+    /// Smallest eigenvalue of `M(q)` seen on the grid (kg m^2).
+    pub mass_min_sampled: f64,
+    /// Largest eigenvalue of `M(q)` seen on the grid (kg m^2).
+    pub mass_max_sampled: f64,
+    /// Margin subtracted from / added to the sampled eigenvalues (kg m^2).
+    pub mass_margin: f64,
+    /// Largest `|C(q, x)|/|x|` seen (kg m^2).
+    pub coriolis_sampled: f64,
+    /// Margin added to it (kg m^2).
+    pub coriolis_margin: f64,
+    /// Largest `M_ii(q)` per joint (kg m^2), for the designer.
+    pub joint_inertia: Vector<N>,
+    /// Grid points per joint.
+    pub points: usize,
+}
+
+fn eig_sym<const N: usize>(m: &Matrix<N>) -> (f64, f64) {
+    let d = DMatrix::from_fn(N, N, |i, j| 0.5 * (m[(i, j)] + m[(j, i)]));
+    let e = d.symmetric_eigenvalues();
+    (e.min(), e.max())
+}
+
+fn spectral_norm<const N: usize>(m: &Matrix<N>) -> f64 {
+    let d = DMatrix::from_fn(N, N, |i, j| m[(i, j)]);
+    let mtm = d.transpose() * &d;
+    nalgebra::SymmetricEigen::new(mtm).eigenvalues.max().max(0.0).sqrt()
+}
+
+/// Directions for the sphere search of `C_M` (N <= 3), unit vectors.
+fn directions<const N: usize>() -> Vec<Vector<N>> {
+    let mut out = Vec::new();
+    if N == 2 {
+        for k in 0..720 {
+            let t = k as f64 * std::f64::consts::PI / 720.0; // x and -x give the same norm
+            let mut v = Vector::<N>::zeros();
+            v[0] = t.cos();
+            v[1] = t.sin();
+            out.push(v);
+        }
+    } else if N <= 3 {
+        let m = 21;
+        for_each_index::<N>(m, |idx| {
+            let v = Vector::<N>::from_fn(|j, _| -1.0 + 2.0 * idx[j] as f64 / (m - 1) as f64);
+            let n = v.norm();
+            if n > 0.0 {
+                out.push(v / n);
+            }
+        });
+    }
+    out
+}
+
+/// Samples `M(q)` and `C(q, x)` over the torus with `points` per joint (cost `points^N`).
+pub fn sampled_bounds<P: Plant<N>, const N: usize>(plant: &P, points: usize) -> SampledBounds<N> {
+    let points = points.max(4);
+    let step = 2.0 * std::f64::consts::PI / points as f64;
+    let total = points.pow(N as u32);
+    let mut lmin = vec![0.0; total];
+    let mut lmax = vec![0.0; total];
+    let mut cm = vec![0.0; total];
+    let mut inertia = Vector::<N>::zeros();
+    let dirs = directions::<N>();
+    let mut lin = 0usize;
+    for_each_index::<N>(points, |idx| {
+        let q = Vector::<N>::from_fn(|j, _| idx[j] as f64 * step);
+        let m = plant.mass_matrix(&q);
+        let (a, b) = eig_sym(&m);
+        lmin[lin] = a;
+        lmax[lin] = b;
+        for j in 0..N {
+            inertia[j] = inertia[j].max(m[(j, j)]);
+        }
+        let c = if dirs.is_empty() {
+            let mut acc = 0.0;
+            for k in 0..N {
+                let mut e = Vector::<N>::zeros();
+                e[k] = 1.0;
+                let n = spectral_norm(&plant.coriolis_matrix(&q, &e));
+                acc += n * n;
+            }
+            acc.sqrt()
+        } else {
+            dirs.iter().map(|x| spectral_norm(&plant.coriolis_matrix(&q, x))).fold(0.0, f64::max) * 1.02
+        };
+        cm[lin] = c;
+        lin += 1;
+    });
+    // Largest change between neighbours along any axis (periodic), per quantity.
+    let mut jump = [0.0f64; 3];
+    let mut stride = 1usize;
+    for _axis in 0..N {
+        for i in 0..total {
+            let k = (i / stride) % points;
+            let nb = if k + 1 < points { i + stride } else { i + stride - points * stride };
+            jump[0] = jump[0].max((lmin[i] - lmin[nb]).abs());
+            jump[1] = jump[1].max((lmax[i] - lmax[nb]).abs());
+            jump[2] = jump[2].max((cm[i] - cm[nb]).abs());
+        }
+        stride *= points;
+    }
+    let reach = 1.5 * (N as f64).sqrt() / 2.0;
+    let mass_margin = reach * jump[0].max(jump[1]);
+    let coriolis_margin = reach * jump[2];
+    let mass_min_sampled = lmin.iter().cloned().fold(f64::INFINITY, f64::min);
+    let mass_max_sampled = lmax.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let coriolis_sampled = cm.iter().cloned().fold(0.0, f64::max);
+    SampledBounds {
+        bounds: RobotBounds {
+            mass_min: (mass_min_sampled - mass_margin).max(mass_min_sampled * 0.5),
+            mass_max: mass_max_sampled + mass_margin,
+            coriolis: coriolis_sampled + coriolis_margin,
+            viscous: plant.viscous_friction(),
+        },
+        mass_min_sampled,
+        mass_max_sampled,
+        mass_margin,
+        coriolis_sampled,
+        coriolis_margin,
+        joint_inertia: inertia,
+        points,
+    }
+}
+
+/// The two-link arm's bounds from closed forms, as a cross-check of [`sampled_bounds`].
+///
+/// `M` depends on `c = cos q2` only: `tr = t1 + t3 + 2 t2 c`,
+/// `det = t3 (t1 - t3) - t2^2 c^2`, eigenvalues `tr/2 +- sqrt(tr^2/4 - det)`, scanned over
+/// `c in [-1, 1]` (10^5 points, smooth in `c`). `C(q, x) = -t2 sin(q2) P(x)` with
+/// `P = [[x2, x1 + x2], [-x1, 0]]`, so `C_M = |t2| max_{|x|=1} sigma_max(P(x))`, with
+/// `sigma_max^2` the larger root of `P^T P`'s characteristic polynomial, scanned over the angle.
+/// Returns `(lambda_m(M), lambda_M(M), C_M)`.
+pub fn arm_bounds_analytic(p: &ArmParams) -> (f64, f64, f64) {
+    let n = 100_000;
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for i in 0..=n {
+        let c = -1.0 + 2.0 * i as f64 / n as f64;
+        let tr = p.theta1 + p.theta3 + 2.0 * p.theta2 * c;
+        let det = p.theta3 * (p.theta1 - p.theta3) - p.theta2 * p.theta2 * c * c;
+        let r = (tr * tr / 4.0 - det).max(0.0).sqrt();
+        lo = lo.min(tr / 2.0 - r);
+        hi = hi.max(tr / 2.0 + r);
+    }
+    let mut pmax: f64 = 0.0;
+    for i in 0..n {
+        let t = i as f64 * std::f64::consts::PI / n as f64;
+        let (x1, x2) = (t.cos(), t.sin());
+        // P^T P = [[x2^2 + x1^2, x2 (x1 + x2)], [x2 (x1 + x2), (x1 + x2)^2]]
+        let a = x1 * x1 + x2 * x2;
+        let b = x2 * (x1 + x2);
+        let d = (x1 + x2) * (x1 + x2);
+        let l = (a + d) / 2.0 + (((a - d) / 2.0).powi(2) + b * b).sqrt();
+        pmax = pmax.max(l.sqrt());
+    }
+    (lo, hi, p.theta2.abs() * pmax)
+}
+
+/// Checks (20)-(24) for `cfg` on `plant` with bounds sampled on `points` per joint and the
+/// gravity conditions on `grid`.
+pub fn check_plant<P: Plant<N>, const N: usize>(
+    plant: &P,
+    cfg: &RegulatorConfig<N>,
+    points: usize,
+    grid: GridSpec,
+) -> Result<(SampledBounds<N>, Conditions), ofpid_core::ConfigError> {
+    let b = sampled_bounds(plant, points);
+    let g = PlantGravity(plant);
+    let c = conditions::check(cfg, &b.bounds, Gravity::Model(&g, grid))?;
+    Ok((b, c))
+}
+
+/// Designs certified gains for `plant` ([`conditions::design`]) with the plant's sampled
+/// bounds and joint inertias.
+pub fn design_plant<P: Plant<N>, const N: usize>(
+    plant: &P,
+    wishes: &Wishes<N>,
+    points: usize,
+) -> Result<(SampledBounds<N>, Design<N>), DesignError> {
+    let b = sampled_bounds(plant, points);
+    let mut w = *wishes;
+    w.joint_inertia = b.joint_inertia;
+    let g = PlantGravity(plant);
+    let d = conditions::design(&b.bounds, &g, &w)?;
+    Ok((b, d))
+}
+
+/// Result of [`design_for_settling`].
+#[derive(Debug, Clone)]
+pub struct SettlingDesign<const N: usize> {
+    /// The final certified design.
+    pub design: Design<N>,
+    /// Simulated nominal move with the design (no sensor noise, ideal actuator).
+    pub sim: SimResult<N>,
+    /// Simulated settling time to 0.01 rad, worst joint (s); `None` if not settled.
+    pub settle: Option<f64>,
+    /// Design iterations used.
+    pub iterations: usize,
+}
+
+/// Designs certified gains whose *simulated* settling time to 0.01 rad for the nominal move
+/// (`wishes.initial_q` at rest to `wishes.setpoint`, on `plant` as given) is within `target`:
+/// the analytic estimate of the designer is tightened until the simulation meets it (at most
+/// 8 iterations). `settings` give the duration (raised to `3 target` if shorter) and substep.
+pub fn design_for_settling<P: Plant<N> + Clone, const N: usize>(
+    plant: &P,
+    wishes: &Wishes<N>,
+    target: f64,
+    settings: &SimSettings<N>,
+    points: usize,
+) -> Result<SettlingDesign<N>, SimError> {
+    let b = sampled_bounds(plant, points);
+    let g = PlantGravity(plant);
+    let mut w = *wishes;
+    w.joint_inertia = b.joint_inertia;
+    w.stiffness = None;
+    let mut aim = target;
+    let mut s = *settings;
+    s.initial_q = wishes.initial_q;
+    s.initial_dq = Vector::zeros();
+    s.duration = s.duration.max(3.0 * target);
+    let mut best: Option<SettlingDesign<N>> = None;
+    for it in 1..=8 {
+        w.settle = Some(aim);
+        let d = conditions::design(&b.bounds, &g, &w).map_err(|e| match e {
+            DesignError::Config(c) => SimError::config("gains")(c),
+            DesignError::NoKp => SimError::config("gains")(ofpid_core::ConfigError {
+                field: "kp",
+                joint: None,
+                value: f64::NAN,
+                reason: "no Kp satisfies (23)/(24) on the grid",
+            }),
+        })?;
+        let sim = simulate(&d.config, plant.clone(), &SensorConfig::default(), &ActuatorConfig::default(), &s)?;
+        let settle = sim.metrics.settling_10mrad.iter().try_fold(0.0f64, |m, x| x.map(|x| m.max(x)));
+        let done = matches!(settle, Some(t) if t <= target * 1.02);
+        let out = SettlingDesign { design: d, sim, settle, iterations: it };
+        if done {
+            return Ok(out);
+        }
+        aim *= match settle {
+            Some(t) if t > 0.0 => (target / t).clamp(0.2, 0.95),
+            _ => 0.5,
+        };
+        best = Some(out);
+    }
+    Ok(best.expect("at least one iteration"))
+}
+
+/// The paper's arm without Coulomb friction (the model of the proof).
+pub fn paper_arm_without_coulomb() -> TwoLinkArm {
+    TwoLinkArm::new(ArmParams { coulomb: false, ..ArmParams::paper() }).expect("Table I is valid")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sampled_bounds_enclose_the_analytic_ones_tightly() {
+        let arm = TwoLinkArm::paper();
+        let (lo, hi, cm) = arm_bounds_analytic(arm.params());
+        let s = sampled_bounds(&arm, 181);
+        // the sampled eigenvalues lie inside the analytic range, the margins cover it, and
+        // they are tight (within 1 %)
+        assert!(s.mass_min_sampled >= lo - 1e-12 && s.mass_max_sampled <= hi + 1e-12);
+        assert!(s.bounds.mass_min <= lo && s.bounds.mass_max >= hi, "{s:?} vs {lo} {hi}");
+        assert!(s.bounds.mass_min > 0.99 * lo && s.bounds.mass_max < 1.01 * hi);
+        assert!(s.bounds.coriolis >= cm && s.bounds.coriolis < 1.05 * cm, "{} vs {cm}", s.bounds.coriolis);
+        // hand check of lambda_M: at q2 = 0, M = [[2.519, 0.186], [0.186, 0.102]]
+        let (a, d, b) = (2.519, 0.102, 0.186);
+        let l = (a + d) / 2.0 + (((a - d) / 2.0f64).powi(2) + b * b).sqrt();
+        assert!((hi - l).abs() < 1e-9, "{hi} vs {l}");
+        assert_eq!(s.bounds.viscous, Vector::<2>::new(2.288, 0.175));
+        assert!((s.joint_inertia[0] - 2.519).abs() < 1e-12 && (s.joint_inertia[1] - 0.102).abs() < 1e-12);
+    }
+
+    #[test]
+    fn cauchy_schwarz_bound_is_an_upper_bound() {
+        // For N = 2 compare the sphere search with the CS bound at a few q.
+        let arm = TwoLinkArm::paper();
+        for q2 in [0.3, 1.2, 2.0, -1.0] {
+            let q = Vector::<2>::new(0.0, q2);
+            let sphere = directions::<2>().iter().map(|x| spectral_norm(&arm.coriolis_matrix(&q, x))).fold(0.0, f64::max);
+            let cs = (0..2)
+                .map(|k| {
+                    let mut e = Vector::<2>::zeros();
+                    e[k] = 1.0;
+                    spectral_norm(&arm.coriolis_matrix(&q, &e)).powi(2)
+                })
+                .sum::<f64>()
+                .sqrt();
+            assert!(cs >= sphere - 1e-12);
+        }
+    }
+
+    /// The paper's own example, both readings of the OCR: what holds and what does not.
+    #[test]
+    fn paper_gains_against_the_conditions() {
+        let arm = paper_arm_without_coulomb();
+        for (cfg, c21, c23) in [(RegulatorConfig::paper(), true, false), (RegulatorConfig::paper_kp150(), true, true)] {
+            let (_, c) = check_plant(&arm, &cfg, 91, GridSpec::DEFAULT).unwrap();
+            assert!(!c.c20.holds(), "(20) {:?}", c.c20);
+            assert_eq!(c.c21.holds(), c21);
+            assert!(!c.c22.holds() && !c.c24.holds());
+            assert_eq!(c.c23.holds(), c23, "{:?}", c.c23);
+            assert!(!c.certified());
+        }
+    }
+
+    #[test]
+    fn designed_gains_are_certified_on_the_fine_grid() {
+        let arm = paper_arm_without_coulomb();
+        let cfg = RegulatorConfig::paper();
+        let mut w = Wishes::new(cfg.setpoint, Vector::zeros());
+        w.stiffness = Some(Vector::<2>::new(600.0, 155.0));
+        let (b, d) = design_plant(&arm, &w, 91).unwrap();
+        assert!(d.conditions.certified(), "{:?}", d.conditions);
+        // and independently on a finer grid
+        let g = PlantGravity(&arm);
+        let fine = GridSpec { torus: 361, uniform: 481, near_zero: 80 };
+        let c = conditions::check(&d.config, &b.bounds, Gravity::Model(&g, fine)).unwrap();
+        assert!(c.certified(), "{c:?}");
+        assert!(d.config.lambda < b.bounds.viscous.min() / c.c0);
+    }
+}
