@@ -1,0 +1,105 @@
+//! The control cycle does no heap allocation: a counting global allocator, armed on the
+//! control thread only, around 1000 running cycles of the driver against the virtual drive
+//! over vcan (real sockets, real telemetry channel and writer thread).
+#![cfg(feature = "vcan_tests")]
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use common::*;
+use ofpid_can::driver::{self, Driver, DriverSettings};
+use ofpid_can::rt::{monotonic_ns, sleep_until};
+use ofpid_can::telemetry::{spawn_writer, TelemetryOptions};
+use ofpid_can::transport::SocketTransport;
+use ofpid_can::virtual_drive::FaultPlan;
+use ofpid_core::Regulator;
+
+struct Counting;
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator; the counter is an atomic.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if ARMED.with(|a| a.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as ours
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as ours
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new: usize) -> *mut u8 {
+        if ARMED.with(|a| a.get()) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as ours
+        unsafe { System.realloc(ptr, layout, new) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn the_cycle_does_not_allocate() {
+    let iface = "vcan0";
+    require_can(iface);
+    let setup = example();
+    let dir = scratch("alloc");
+    let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
+    let period = setup.controller.sample_period;
+    let joints = setup.can.resolve(2, period).unwrap();
+    let transport = SocketTransport::open(iface, &driver::receive_ids(&joints)).unwrap();
+    let settings = DriverSettings::new(&setup.can, period, true, None).unwrap();
+    let opts = TelemetryOptions {
+        iface: iface.into(),
+        log: Some(dir.join("a.log")),
+        csv: Some(dir.join("a.csv")),
+        period,
+        print_events: true,
+        restart_on_bus_off: false,
+    };
+    let (tx, writer) = spawn_writer::<2>(opts, 1 << 16).unwrap();
+    let mut d = Driver::new(transport, &joints, Regulator::new(setup.controller).unwrap(), settings, tx).unwrap();
+    let mut next = monotonic_ns();
+    let never = std::sync::atomic::AtomicBool::new(false);
+    let mut cycle = |d: &mut Driver<SocketTransport, 2>| {
+        sleep_until(next, &never);
+        next += settings.period_ns;
+        assert_eq!(d.cycle(monotonic_ns(), false, false), None);
+    };
+    while d.samples() < 10 {
+        cycle(&mut d);
+    }
+    ARMED.with(|a| a.set(true));
+    for _ in 0..1000 {
+        cycle(&mut d);
+    }
+    ARMED.with(|a| a.set(false));
+    let n = ALLOCATIONS.load(Ordering::Relaxed);
+    assert_eq!(d.samples(), 1010, "every armed cycle was a running one");
+    // then a stop request: the stopping cycles do not allocate either
+    ARMED.with(|a| a.set(true));
+    let mut outcome = None;
+    while outcome.is_none() {
+        sleep_until(next, &never);
+        next += settings.period_ns;
+        outcome = d.cycle(monotonic_ns(), false, true);
+    }
+    ARMED.with(|a| a.set(false));
+    let m = ALLOCATIONS.load(Ordering::Relaxed) - n;
+    drop(d);
+    writer.join().unwrap().unwrap();
+    vd.finish();
+    assert_eq!(n, 0, "{n} heap allocations in 1000 running cycles");
+    assert_eq!(m, 0, "{m} heap allocations while stopping");
+    assert_eq!(outcome, Some(ofpid_can::driver::Outcome::Stopped));
+}

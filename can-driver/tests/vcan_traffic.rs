@@ -1,0 +1,141 @@
+//! The bus seen from outside: foreign traffic from can-utils' `cangen` at full rate does not
+//! change the trajectory (kernel filters keep it out of the loop), and `candump` as an
+//! independent observer sees one SYNC and one torque RPDO per joint per cycle.
+#![cfg(feature = "vcan_tests")]
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+use common::*;
+use ofpid_can::driver::Outcome;
+use ofpid_can::sim;
+use ofpid_can::virtual_drive::FaultPlan;
+use ofpid_plant::TwoLinkArm;
+use socketcan::{CanSocket, EmbeddedFrame, Socket};
+
+/// Counts the frames on `iface` that are not ofpid's (no kernel filter) until `stop`.
+fn count_frames(iface: &str, stop: Arc<AtomicBool>, n: Arc<AtomicU64>) -> std::thread::JoinHandle<()> {
+    let s = CanSocket::open(iface).unwrap();
+    s.set_read_timeout(std::time::Duration::from_millis(50)).unwrap();
+    std::thread::spawn(move || {
+        while !stop.load(Ordering::Relaxed) {
+            if let Ok(f) = s.read_frame() {
+                let ours = matches!(f.id(), socketcan::Id::Standard(id) if OURS.contains(&(id.as_raw() as u32)))
+                    && !f.is_remote_frame();
+                if !ours {
+                    n.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    })
+}
+
+const OURS: [u32; 10] = [0x000, 0x080, 0x181, 0x182, 0x201, 0x202, 0x081, 0x082, 0x701, 0x702];
+
+#[test]
+fn foreign_frames_at_full_rate_do_not_change_the_trajectory() {
+    let iface = "vcan0";
+    require_can(iface);
+    let mut setup = example();
+    // one CPU shared with five full-rate generators: give lock-step all the time it wants
+    setup.can.lockstep_timeout = 5.0;
+    let dir = scratch("foreign");
+    // Foreign traffic (random standard IDs are not used: on a real bus a frame with a
+    // configured COB-ID *is* that object):
+    let streams: [&[&str]; 5] = [
+        &["-e"],              // extended frames, random 29-bit IDs, lengths and data
+        &["-e", "-I", "80"],  // extended frame whose ID equals SYNC's
+        &["-R", "-I", "181"], // remote frames on joint 1's TPDO COB-ID
+        &["-f", "-I", "182"], // CAN FD frames on joint 2's TPDO COB-ID
+        &["-I", "7E5"],       // a standard ID nobody here uses (LSS)
+    ];
+    let generators: Vec<Proc> = streams
+        .iter()
+        .map(|args| {
+            Proc::spawn(
+                Command::new("cangen")
+                    .args([iface, "-g", "0", "-i"])
+                    .args(*args)
+                    .stdout(Stdio::null()),
+            )
+        })
+        .collect();
+    let (stop, seen) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicU64::new(0)));
+    let counter = count_frames(iface, stop.clone(), seen.clone());
+    let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
+    let run = drive(&setup, iface, true, Some(1.0), &dir);
+    vd.finish();
+    stop.store(true, Ordering::Relaxed);
+    counter.join().unwrap();
+    for g in generators {
+        g.terminate();
+    }
+    assert_eq!(run.outcome, Outcome::Completed);
+    let foreign = seen.load(Ordering::Relaxed);
+    let log = read_log(&run.log);
+    eprintln!("{foreign} foreign frames seen by an unfiltered socket (a lower bound), {} frames in the driver's log", log.len());
+    assert!(foreign > log.len() as u64, "the generators did not outnumber the driver's own traffic: {foreign} foreign frames");
+    // nothing foreign reached the driver
+    assert!(log.iter().all(|(_, _, id, _)| OURS.contains(id)), "foreign frame in the driver's log");
+    // and the trajectory is the simulation's
+    let period = setup.controller.sample_period;
+    let (sensor, actuator) = sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
+    let settings = ofpid_plant::SimSettings { duration: 1.0, ..setup.simulation };
+    let simulated = ofpid_plant::simulate(&setup.controller, TwoLinkArm::new(setup.plant).unwrap(), &sensor, &actuator, &settings).unwrap();
+    let (_, rows) = read_csv(&run.csv);
+    assert_eq!(rows.len(), simulated.trace.samples.len());
+    for (row, s) in rows.iter().zip(&simulated.trace.samples) {
+        for j in 0..2 {
+            assert!((row[1 + j] - s.q_measured[j]).abs() < 1e-12, "t {}: q{} bus {} sim {}", s.t, j + 1, row[1 + j], s.q_measured[j]);
+        }
+    }
+}
+
+#[test]
+fn candump_sees_one_sync_and_one_torque_frame_per_joint_per_cycle() {
+    let iface = "vcan1";
+    require_can(iface);
+    let setup = example();
+    let dir = scratch("candump");
+    let capture = dir.join("candump.log");
+    let observer = Proc::spawn(
+        Command::new("candump").args(["-L", iface]).stdout(std::fs::File::create(&capture).unwrap()),
+    );
+    // candump opens its socket asynchronously: wait until it sees a probe frame
+    let probe = CanSocket::open(iface).unwrap();
+    let probe_frame = socketcan::CanFrame::new(socketcan::StandardId::new(0x7E4).unwrap(), &[0xAA]).unwrap();
+    while !std::fs::read_to_string(&capture).unwrap().contains("7E4#AA") {
+        probe.write_frame(&probe_frame).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
+    let run = drive(&setup, iface, true, Some(1.0), &dir);
+    vd.finish();
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    observer.terminate();
+    assert_eq!(run.outcome, Outcome::Completed);
+
+    let seen = read_log(&capture);
+    let mut cycles: Vec<Vec<u32>> = Vec::new();
+    for (_, _, id, _) in &seen {
+        if *id == 0x080 {
+            cycles.push(Vec::new());
+        } else if let Some(c) = cycles.last_mut() {
+            c.push(*id);
+        }
+    }
+    let driver_syncs = read_log(&run.log).iter().filter(|(_, _, id, _)| *id == 0x080).count();
+    assert_eq!(cycles.len(), driver_syncs, "candump and the driver disagree on the number of SYNCs");
+    assert_eq!(run.summary.cycles as usize + 1, driver_syncs, "one SYNC per cycle, plus the final one");
+    // every cycle but the final SYNC's carries exactly one RPDO per joint
+    for (i, c) in cycles[..cycles.len() - 1].iter().enumerate() {
+        for rpdo in [0x201, 0x202] {
+            let n = c.iter().filter(|&&id| id == rpdo).count();
+            assert_eq!(n, 1, "cycle {i}: {n} frames 0x{rpdo:03X}: {c:03X?}");
+        }
+    }
+    assert!(cycles.len() > 1000, "{} cycles", cycles.len());
+}
