@@ -173,7 +173,10 @@ impl Emergency {
     /// Encodes the 8-byte EMCY frame.
     pub fn encode<F: Frame>(&self) -> F {
         let c = self.code.to_le_bytes();
-        std_frame(EMCY_BASE + self.node as u16, &[c[0], c[1], self.register, 0, 0, 0, 0, 0])
+        std_frame(
+            EMCY_BASE + self.node as u16,
+            &[c[0], c[1], self.register, 0, 0, 0, 0, 0],
+        )
     }
 
     /// Decodes an EMCY frame (IDs 0x081..=0x0FF with 8 bytes).
@@ -183,7 +186,11 @@ impl Emergency {
             return None;
         }
         let d = frame.data();
-        Some(Emergency { node: (id - EMCY_BASE) as u8, code: u16::from_le_bytes([d[0], d[1]]), register: d[2] })
+        Some(Emergency {
+            node: (id - EMCY_BASE) as u8,
+            code: u16::from_le_bytes([d[0], d[1]]),
+            register: d[2],
+        })
     }
 }
 
@@ -290,14 +297,25 @@ pub struct PdoLayout {
 impl PdoLayout {
     /// Resolves `entries` (in PDO order).
     pub fn new(entries: &[MapEntry]) -> Result<PdoLayout, MappingError> {
-        let mut layout = PdoLayout { entries: [MapEntry(0); 8], offsets: [0; 8], count: 0, len: 0 };
+        let mut layout = PdoLayout {
+            entries: [MapEntry(0); 8],
+            offsets: [0; 8],
+            count: 0,
+            len: 0,
+        };
         let mut offset = 0usize;
         for (i, &e) in entries.iter().enumerate() {
             if !matches!(e.bits(), 8 | 16 | 24 | 32) {
                 return Err(MappingError::BadLength { entry: i, raw: e.0 });
             }
-            if entries[..i].iter().any(|o| o.index() == e.index() && o.subindex() == e.subindex()) {
-                return Err(MappingError::Duplicate { index: e.index(), subindex: e.subindex() });
+            if entries[..i]
+                .iter()
+                .any(|o| o.index() == e.index() && o.subindex() == e.subindex())
+            {
+                return Err(MappingError::Duplicate {
+                    index: e.index(),
+                    subindex: e.subindex(),
+                });
             }
             let bytes = e.bits() as usize / 8;
             if offset + bytes > 8 || i >= 8 {
@@ -316,7 +334,11 @@ impl PdoLayout {
     /// Checks that `object` is mapped with its full length.
     pub fn require(&self, object: MapEntry, name: &'static str) -> Result<(), MappingError> {
         match self.find(object) {
-            None => Err(MappingError::Missing { index: object.index(), subindex: object.subindex(), name }),
+            None => Err(MappingError::Missing {
+                index: object.index(),
+                subindex: object.subindex(),
+                name,
+            }),
             Some(i) if self.entries[i].bits() != object.bits() => Err(MappingError::WrongLength {
                 index: object.index(),
                 want: object.bits(),
@@ -351,7 +373,10 @@ impl PdoLayout {
     /// does nothing if it is not mapped.
     pub fn put(&self, buf: &mut [u8; 8], object: MapEntry, value: u32) {
         if let Some(i) = self.find(object) {
-            let (o, n) = (self.offsets[i] as usize, self.entries[i].bits() as usize / 8);
+            let (o, n) = (
+                self.offsets[i] as usize,
+                self.entries[i].bits() as usize / 8,
+            );
             buf[o..o + n].copy_from_slice(&value.to_le_bytes()[..n]);
         }
     }
@@ -360,7 +385,10 @@ impl PdoLayout {
     /// not mapped or `data` is too short.
     pub fn get(&self, data: &[u8], object: MapEntry) -> Option<i64> {
         let i = self.find(object)?;
-        let (o, n) = (self.offsets[i] as usize, self.entries[i].bits() as usize / 8);
+        let (o, n) = (
+            self.offsets[i] as usize,
+            self.entries[i].bits() as usize / 8,
+        );
         let bytes = data.get(o..o + n)?;
         let mut raw = [0u8; 8];
         raw[..n].copy_from_slice(bytes);
@@ -404,7 +432,10 @@ mod tests {
         let boot = CanFrame::new(StandardId::new(0x701).unwrap(), &[0x00]).unwrap();
         assert_eq!(decode_heartbeat(&boot), Some((1, NmtState::BootUp)));
         let pre = CanFrame::new(StandardId::new(0x77F).unwrap(), &[0x7F]).unwrap();
-        assert_eq!(decode_heartbeat(&pre), Some((127, NmtState::PreOperational)));
+        assert_eq!(
+            decode_heartbeat(&pre),
+            Some((127, NmtState::PreOperational))
+        );
         // toggle bit (node guarding) is ignored
         let tog = CanFrame::new(StandardId::new(0x705).unwrap(), &[0x85]).unwrap();
         assert_eq!(decode_heartbeat(&tog), Some((5, NmtState::Operational)));
@@ -414,7 +445,11 @@ mod tests {
 
     #[test]
     fn emcy_byte_by_byte() {
-        let e = Emergency { node: 1, code: 0x2310, register: 0x03 };
+        let e = Emergency {
+            node: 1,
+            code: 0x2310,
+            register: 0x03,
+        };
         let f: CanFrame = e.encode();
         assert_eq!(bytes(&f), (0x081, vec![0x10, 0x23, 0x03, 0, 0, 0, 0, 0]));
         assert_eq!(Emergency::decode(&f), Some(e));
@@ -449,7 +484,10 @@ mod tests {
         assert_eq!(l.get(&buf, CONTROLWORD), None);
         assert_eq!(l.get(&buf[..4], POSITION_ACTUAL), None);
         l.require(STATUSWORD, "statusword").unwrap();
-        assert!(matches!(l.require(CONTROLWORD, "controlword"), Err(MappingError::Missing { index: 0x6040, .. })));
+        assert!(matches!(
+            l.require(CONTROLWORD, "controlword"),
+            Err(MappingError::Missing { index: 0x6040, .. })
+        ));
     }
 
     #[test]
@@ -463,11 +501,18 @@ mod tests {
             PdoLayout::new(&[POSITION_ACTUAL, VELOCITY_ACTUAL, STATUSWORD]),
             Err(MappingError::TooLong { bytes: 10 })
         ));
-        assert!(matches!(PdoLayout::new(&[MapEntry(0x6040_0011)]), Err(MappingError::BadLength { entry: 0, .. })));
+        assert!(matches!(
+            PdoLayout::new(&[MapEntry(0x6040_0011)]),
+            Err(MappingError::BadLength { entry: 0, .. })
+        ));
         let short = PdoLayout::new(&[MapEntry::new(0x6064, 0, 16)]).unwrap();
         assert!(matches!(
             short.require(POSITION_ACTUAL, "position actual"),
-            Err(MappingError::WrongLength { want: 32, got: 16, .. })
+            Err(MappingError::WrongLength {
+                want: 32,
+                got: 16,
+                ..
+            })
         ));
     }
 }

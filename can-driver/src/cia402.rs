@@ -213,14 +213,26 @@ mod tests {
             assert_eq!(State::from_statusword(s.statusword() | 0x8480), Some(s));
         }
         // values as typical drives report them
-        assert_eq!(State::from_statusword(0x0250), Some(State::SwitchOnDisabled));
+        assert_eq!(
+            State::from_statusword(0x0250),
+            Some(State::SwitchOnDisabled)
+        );
         assert_eq!(State::from_statusword(0x0231), Some(State::ReadyToSwitchOn));
         assert_eq!(State::from_statusword(0x0233), Some(State::SwitchedOn));
-        assert_eq!(State::from_statusword(0x0237), Some(State::OperationEnabled));
-        assert_eq!(State::from_statusword(0x1637), Some(State::OperationEnabled));
+        assert_eq!(
+            State::from_statusword(0x0237),
+            Some(State::OperationEnabled)
+        );
+        assert_eq!(
+            State::from_statusword(0x1637),
+            Some(State::OperationEnabled)
+        );
         assert_eq!(State::from_statusword(0x0217), Some(State::QuickStopActive));
         assert_eq!(State::from_statusword(0x0218), Some(State::Fault));
-        assert_eq!(State::from_statusword(0x021F), Some(State::FaultReactionActive));
+        assert_eq!(
+            State::from_statusword(0x021F),
+            Some(State::FaultReactionActive)
+        );
         // bit 6 set with ready bits: not a state
         assert_eq!(State::from_statusword(0x0061), None);
     }
@@ -269,9 +281,13 @@ mod tests {
             assert!(!s.is_powered());
         }
         // enabled -> quick stop -> switch on disabled
-        let s = State::OperationEnabled.apply(controlword::QUICK_STOP, controlword::ENABLE_OPERATION);
+        let s =
+            State::OperationEnabled.apply(controlword::QUICK_STOP, controlword::ENABLE_OPERATION);
         assert_eq!(s, State::QuickStopActive);
-        assert_eq!(s.apply(controlword::DISABLE_VOLTAGE, controlword::QUICK_STOP), State::SwitchOnDisabled);
+        assert_eq!(
+            s.apply(controlword::DISABLE_VOLTAGE, controlword::QUICK_STOP),
+            State::SwitchOnDisabled
+        );
     }
 
     #[test]
@@ -290,17 +306,41 @@ mod tests {
         let t = |s: State, cw| s.apply(cw, 0);
         assert_eq!(t(State::SwitchOnDisabled, SHUTDOWN), State::ReadyToSwitchOn); // 2
         assert_eq!(t(State::ReadyToSwitchOn, SWITCH_ON), State::SwitchedOn); // 3
-        assert_eq!(t(State::SwitchedOn, ENABLE_OPERATION), State::OperationEnabled); // 4
+        assert_eq!(
+            t(State::SwitchedOn, ENABLE_OPERATION),
+            State::OperationEnabled
+        ); // 4
         assert_eq!(t(State::OperationEnabled, SWITCH_ON), State::SwitchedOn); // 5
         assert_eq!(t(State::SwitchedOn, SHUTDOWN), State::ReadyToSwitchOn); // 6
-        assert_eq!(t(State::ReadyToSwitchOn, QUICK_STOP), State::SwitchOnDisabled); // 7
+        assert_eq!(
+            t(State::ReadyToSwitchOn, QUICK_STOP),
+            State::SwitchOnDisabled
+        ); // 7
         assert_eq!(t(State::OperationEnabled, SHUTDOWN), State::ReadyToSwitchOn); // 8
-        assert_eq!(t(State::OperationEnabled, DISABLE_VOLTAGE), State::SwitchOnDisabled); // 9
-        assert_eq!(t(State::SwitchedOn, DISABLE_VOLTAGE), State::SwitchOnDisabled); // 10
-        assert_eq!(t(State::OperationEnabled, QUICK_STOP), State::QuickStopActive); // 11
-        assert_eq!(t(State::QuickStopActive, DISABLE_VOLTAGE), State::SwitchOnDisabled); // 12
-        assert_eq!(t(State::QuickStopActive, ENABLE_OPERATION), State::OperationEnabled); // 16
-        // not allowed: enable straight from switch on disabled
-        assert_eq!(t(State::SwitchOnDisabled, ENABLE_OPERATION), State::SwitchOnDisabled);
+        assert_eq!(
+            t(State::OperationEnabled, DISABLE_VOLTAGE),
+            State::SwitchOnDisabled
+        ); // 9
+        assert_eq!(
+            t(State::SwitchedOn, DISABLE_VOLTAGE),
+            State::SwitchOnDisabled
+        ); // 10
+        assert_eq!(
+            t(State::OperationEnabled, QUICK_STOP),
+            State::QuickStopActive
+        ); // 11
+        assert_eq!(
+            t(State::QuickStopActive, DISABLE_VOLTAGE),
+            State::SwitchOnDisabled
+        ); // 12
+        assert_eq!(
+            t(State::QuickStopActive, ENABLE_OPERATION),
+            State::OperationEnabled
+        ); // 16
+           // not allowed: enable straight from switch on disabled
+        assert_eq!(
+            t(State::SwitchOnDisabled, ENABLE_OPERATION),
+            State::SwitchOnDisabled
+        );
     }
 }

@@ -60,7 +60,11 @@ pub struct RealtimeConfig {
 
 impl Default for RealtimeConfig {
     fn default() -> Self {
-        RealtimeConfig { priority: None, cpu: None, lock_memory: true }
+        RealtimeConfig {
+            priority: None,
+            cpu: None,
+            lock_memory: true,
+        }
     }
 }
 
@@ -134,7 +138,10 @@ pub struct CanConfigError {
 }
 
 fn err(field: impl Into<String>, reason: impl Into<String>) -> CanConfigError {
-    CanConfigError { field: field.into(), reason: reason.into() }
+    CanConfigError {
+        field: field.into(),
+        reason: reason.into(),
+    }
 }
 
 /// One joint's drive, validated and resolved to COB-IDs, PDO layouts and scaling.
@@ -163,30 +170,44 @@ impl CanConfig {
         if self.joints.len() != joints {
             return Err(err(
                 "can.joints",
-                format!("{} drives configured, the controller has {joints} joints", self.joints.len()),
+                format!(
+                    "{} drives configured, the controller has {joints} joints",
+                    self.joints.len()
+                ),
             ));
         }
         if !(period.is_finite() && period > 0.0) {
             return Err(err("controller.sample_period", "must be finite and > 0"));
         }
         if self.sync_id > 0x7FF || self.sync_id == 0 {
-            return Err(err("can.sync_id", "must be an 11-bit COB-ID other than 0 (NMT)"));
+            return Err(err(
+                "can.sync_id",
+                "must be an 11-bit COB-ID other than 0 (NMT)",
+            ));
         }
         if !(self.feedback_deadline > 0.0 && self.feedback_deadline < 1.0) {
-            return Err(err("can.feedback_deadline", "must be a fraction of the period in (0, 1)"));
+            return Err(err(
+                "can.feedback_deadline",
+                "must be a fraction of the period in (0, 1)",
+            ));
         }
         if self.watchdog_cycles == 0 {
             return Err(err("can.watchdog_cycles", "must be >= 1"));
         }
-        for (name, v) in [("can.lockstep_timeout", self.lockstep_timeout), ("can.startup_timeout", self.startup_timeout)]
-        {
+        for (name, v) in [
+            ("can.lockstep_timeout", self.lockstep_timeout),
+            ("can.startup_timeout", self.startup_timeout),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(err(name, "must be finite and > 0 s"));
             }
         }
         if let Some(p) = self.realtime.priority {
             if !(1..=99).contains(&p) {
-                return Err(err("can.realtime.priority", "SCHED_FIFO priority must be 1..=99"));
+                return Err(err(
+                    "can.realtime.priority",
+                    "SCHED_FIFO priority must be 1..=99",
+                ));
             }
         }
         let mut out = Vec::with_capacity(joints);
@@ -213,7 +234,10 @@ impl CanConfig {
             let tpdo_id = j.tpdo_id.unwrap_or(canopen::default_tpdo_id(1, j.node_id));
             for (name, id) in [("rpdo_id", rpdo_id), ("tpdo_id", tpdo_id)] {
                 if id == 0 || id > 0x7FF || id == self.sync_id {
-                    return Err(err(f(name), format!("0x{id:03X} is not a usable 11-bit PDO COB-ID")));
+                    return Err(err(
+                        f(name),
+                        format!("0x{id:03X} is not a usable 11-bit PDO COB-ID"),
+                    ));
                 }
             }
             let layout = |name: &str, raw: &[u32]| {
@@ -243,12 +267,21 @@ impl CanConfig {
         for (i, s) in out.iter().enumerate() {
             ids.push((s.rpdo_id, format!("can.joints[{i}].rpdo_id")));
             ids.push((s.tpdo_id, format!("can.joints[{i}].tpdo_id")));
-            ids.push((canopen::EMCY_BASE + s.node_id as u16, format!("can.joints[{i}].node_id (EMCY)")));
-            ids.push((canopen::HEARTBEAT_BASE + s.node_id as u16, format!("can.joints[{i}].node_id (heartbeat)")));
+            ids.push((
+                canopen::EMCY_BASE + s.node_id as u16,
+                format!("can.joints[{i}].node_id (EMCY)"),
+            ));
+            ids.push((
+                canopen::HEARTBEAT_BASE + s.node_id as u16,
+                format!("can.joints[{i}].node_id (heartbeat)"),
+            ));
         }
         for (k, (id, name)) in ids.iter().enumerate() {
             if let Some((_, other)) = ids[..k].iter().find(|(o, _)| o == id) {
-                return Err(err(name.clone(), format!("COB-ID 0x{id:03X} is also used by {other}")));
+                return Err(err(
+                    name.clone(),
+                    format!("COB-ID 0x{id:03X} is also used by {other}"),
+                ));
             }
         }
         Ok(out)
@@ -291,13 +324,23 @@ mod tests {
         assert_eq!(c.resolve(3, 1e-3).unwrap_err().field, "can.joints");
         let mut b = c.clone();
         b.joints[1].counts_per_rev = 0;
-        assert_eq!(b.resolve(2, 1e-3).unwrap_err().to_string(), "can.joints[1].counts_per_rev: must be > 0");
+        assert_eq!(
+            b.resolve(2, 1e-3).unwrap_err().to_string(),
+            "can.joints[1].counts_per_rev: must be > 0"
+        );
         let mut b = c.clone();
         b.joints[0].rated_torque = f64::NAN;
-        assert_eq!(b.resolve(2, 1e-3).unwrap_err().field, "can.joints[0].rated_torque");
+        assert_eq!(
+            b.resolve(2, 1e-3).unwrap_err().field,
+            "can.joints[0].rated_torque"
+        );
         let mut b = c.clone();
         b.joints[1].node_id = 1;
-        assert!(b.resolve(2, 1e-3).unwrap_err().field.starts_with("can.joints[1]"));
+        assert!(b
+            .resolve(2, 1e-3)
+            .unwrap_err()
+            .field
+            .starts_with("can.joints[1]"));
         let mut b = c.clone();
         b.joints[0].tpdo_mapping = vec![0x60410010];
         let e = b.resolve(2, 1e-3).unwrap_err();
@@ -305,10 +348,16 @@ mod tests {
         assert!(e.reason.contains("0x6064"), "{e}");
         let mut b = c.clone();
         b.joints[0].rpdo_id = Some(0x080);
-        assert_eq!(b.resolve(2, 1e-3).unwrap_err().field, "can.joints[0].rpdo_id");
+        assert_eq!(
+            b.resolve(2, 1e-3).unwrap_err().field,
+            "can.joints[0].rpdo_id"
+        );
         let mut b = c.clone();
         b.feedback_deadline = 1.5;
-        assert_eq!(b.resolve(2, 1e-3).unwrap_err().field, "can.feedback_deadline");
+        assert_eq!(
+            b.resolve(2, 1e-3).unwrap_err().field,
+            "can.feedback_deadline"
+        );
         let unknown = toml::from_str::<CanConfig>("bogus = 1\njoints = []");
         assert!(unknown.unwrap_err().to_string().contains("bogus"));
     }

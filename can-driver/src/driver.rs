@@ -59,10 +59,18 @@ pub struct DriverSettings {
 impl DriverSettings {
     /// From the `[can]` section, the sample period [s], the lock-step flag and an optional
     /// running duration [s] (samples at 0, T, ..., duration, as `ofpid simulate` writes them).
-    pub fn new(can: &CanConfig, period: f64, lockstep: bool, duration: Option<f64>) -> Result<Self, CanConfigError> {
+    pub fn new(
+        can: &CanConfig,
+        period: f64,
+        lockstep: bool,
+        duration: Option<f64>,
+    ) -> Result<Self, CanConfigError> {
         if let Some(d) = duration {
             if !(d.is_finite() && d >= 0.0) {
-                return Err(CanConfigError { field: "--duration".into(), reason: "must be finite and >= 0 s".into() });
+                return Err(CanConfigError {
+                    field: "--duration".into(),
+                    reason: "must be finite and >= 0 s".into(),
+                });
             }
         }
         let ns = |s: f64| (s * 1e9).round() as u64;
@@ -172,7 +180,8 @@ impl<T: Transport, const N: usize> Driver<T, N> {
             });
         }
         let drives = core::array::from_fn(|j| Cia402Drive::new(joints[j]));
-        let heartbeat_timeout_ns = core::array::from_fn(|j| joints[j].heartbeat_timeout.map(|t| (t * 1e9) as u64));
+        let heartbeat_timeout_ns =
+            core::array::from_fn(|j| joints[j].heartbeat_timeout.map(|t| (t * 1e9) as u64));
         Ok(Driver {
             transport,
             drives,
@@ -219,31 +228,51 @@ impl<T: Transport, const N: usize> Driver<T, N> {
     }
 
     fn event(&self, event: Event) {
-        self.telemetry.emit(Record::Event { cycle: self.cycle, event });
+        self.telemetry.emit(Record::Event {
+            cycle: self.cycle,
+            event,
+        });
     }
 
     fn send(&mut self, frame: &CanFrame) -> bool {
         let ok = self.transport.send(frame).is_ok();
         if ok {
-            self.telemetry.emit(Record::Frame { wall_ns: realtime_ns(), dir: Direction::Tx, frame: *frame });
+            self.telemetry.emit(Record::Frame {
+                wall_ns: realtime_ns(),
+                dir: Direction::Tx,
+                frame: *frame,
+            });
         } else {
-            self.event(Event::SendFailed { id: canopen::std_id(frame).unwrap_or(0) });
+            self.event(Event::SendFailed {
+                id: canopen::std_id(frame).unwrap_or(0),
+            });
         }
         ok
     }
 
     fn handle(&mut self, frame: &CanFrame, now: u64, current: bool) {
-        self.telemetry.emit(Record::Frame { wall_ns: realtime_ns(), dir: Direction::Rx, frame: *frame });
+        self.telemetry.emit(Record::Frame {
+            wall_ns: realtime_ns(),
+            dir: Direction::Rx,
+            frame: *frame,
+        });
         if let CanFrame::Error(e) = frame {
             let data: &libc::can_frame = frame.as_ref();
-            self.event(Event::BusError(BusError::decode(e.error_bits(), &data.data)));
+            self.event(Event::BusError(BusError::decode(
+                e.error_bits(),
+                &data.data,
+            )));
             return;
         }
         for j in 0..N {
             let prev_nmt = self.drives[j].nmt_state();
-            let Some(ev) = self.drives[j].on_frame(frame) else { continue };
+            let Some(ev) = self.drives[j].on_frame(frame) else {
+                continue;
+            };
             match ev {
-                DriveEvent::Feedback { position, status, .. } => {
+                DriveEvent::Feedback {
+                    position, status, ..
+                } => {
                     self.seen[j] = true;
                     if status != self.status[j] {
                         self.status[j] = status;
@@ -263,7 +292,11 @@ impl<T: Transport, const N: usize> Driver<T, N> {
                         self.start_node(j);
                     }
                 }
-                DriveEvent::Emergency { code, register } => self.event(Event::Emergency { joint: j, code, register }),
+                DriveEvent::Emergency { code, register } => self.event(Event::Emergency {
+                    joint: j,
+                    code,
+                    register,
+                }),
             }
             break;
         }
@@ -310,7 +343,11 @@ impl<T: Transport, const N: usize> Driver<T, N> {
         if let Phase::Done(o) = self.phase {
             return Some(o);
         }
-        let period_ns = if self.cycle == 0 { 0 } else { start_ns.saturating_sub(self.last_start_ns) };
+        let period_ns = if self.cycle == 0 {
+            0
+        } else {
+            start_ns.saturating_sub(self.last_start_ns)
+        };
         self.last_start_ns = start_ns;
         self.fresh = [false; N];
         // 1. what arrived since the last cycle
@@ -350,14 +387,24 @@ impl<T: Transport, const N: usize> Driver<T, N> {
         if self.phase == Phase::Starting {
             if stop_requested {
                 self.stop(Outcome::Stopped, Some(Event::StopRequested));
-            } else if all_fresh && self.drives.iter().all(|d| d.status() == DriveStatus::Enabled) {
+            } else if all_fresh
+                && self
+                    .drives
+                    .iter()
+                    .all(|d| d.status() == DriveStatus::Enabled)
+            {
                 self.phase = Phase::Running;
                 self.running_since_ns = start_ns;
                 self.event(Event::AllEnabled);
             } else if self.cycle >= self.settings.startup_cycles {
-                let joint = (0..N).find(|&j| self.drives[j].status() != DriveStatus::Enabled).unwrap_or(0);
+                let joint = (0..N)
+                    .find(|&j| self.drives[j].status() != DriveStatus::Enabled)
+                    .unwrap_or(0);
                 let status = self.status[joint];
-                self.stop(Outcome::StartupTimeout { joint }, Some(Event::StartupTimeout { joint, status }));
+                self.stop(
+                    Outcome::StartupTimeout { joint },
+                    Some(Event::StartupTimeout { joint, status }),
+                );
             } else {
                 self.command_all(|_| DriveCommand::Enable);
             }
@@ -366,23 +413,51 @@ impl<T: Transport, const N: usize> Driver<T, N> {
         if self.phase == Phase::Running {
             // 4. safety
             for j in 0..N {
-                self.missing[j] = if self.fresh[j] { 0 } else { self.missing[j] + 1 };
+                self.missing[j] = if self.fresh[j] {
+                    0
+                } else {
+                    self.missing[j] + 1
+                };
             }
             let now = monotonic_ns();
             if stop_requested {
                 self.stop(Outcome::Stopped, Some(Event::StopRequested));
-            } else if let Some(j) = (0..N).find(|&j| self.drives[j].status() == DriveStatus::Fault) {
-                self.stop(Outcome::Fault { joint: j }, Some(Event::DriveFault { joint: j, status: self.status[j] }));
-            } else if let Some(j) = (0..N).find(|&j| self.drives[j].status() != DriveStatus::Enabled) {
-                self.stop(Outcome::Dropped { joint: j }, Some(Event::DriveDropped { joint: j, status: self.status[j] }));
-            } else if let Some(j) = (0..N).find(|&j| self.missing[j] >= self.settings.watchdog_cycles) {
+            } else if let Some(j) = (0..N).find(|&j| self.drives[j].status() == DriveStatus::Fault)
+            {
+                self.stop(
+                    Outcome::Fault { joint: j },
+                    Some(Event::DriveFault {
+                        joint: j,
+                        status: self.status[j],
+                    }),
+                );
+            } else if let Some(j) =
+                (0..N).find(|&j| self.drives[j].status() != DriveStatus::Enabled)
+            {
+                self.stop(
+                    Outcome::Dropped { joint: j },
+                    Some(Event::DriveDropped {
+                        joint: j,
+                        status: self.status[j],
+                    }),
+                );
+            } else if let Some(j) =
+                (0..N).find(|&j| self.missing[j] >= self.settings.watchdog_cycles)
+            {
                 let cycles = self.missing[j];
-                self.stop(Outcome::Watchdog { joint: j }, Some(Event::Watchdog { joint: j, cycles }));
+                self.stop(
+                    Outcome::Watchdog { joint: j },
+                    Some(Event::Watchdog { joint: j, cycles }),
+                );
             } else if let Some(j) = (0..N).find(|&j| {
-                self.heartbeat_timeout_ns[j]
-                    .is_some_and(|t| now.saturating_sub(self.last_heartbeat_ns[j].max(self.running_since_ns)) > t)
+                self.heartbeat_timeout_ns[j].is_some_and(|t| {
+                    now.saturating_sub(self.last_heartbeat_ns[j].max(self.running_since_ns)) > t
+                })
             }) {
-                self.stop(Outcome::HeartbeatLost { joint: j }, Some(Event::HeartbeatLost { joint: j }));
+                self.stop(
+                    Outcome::HeartbeatLost { joint: j },
+                    Some(Event::HeartbeatLost { joint: j }),
+                );
             } else if self.settings.samples.is_some_and(|n| self.k >= n) {
                 self.stop(Outcome::Completed, Some(Event::Finished { cycles: self.k }));
             } else {
@@ -404,14 +479,18 @@ impl<T: Transport, const N: usize> Driver<T, N> {
             self.tau = Vector::zeros();
             self.command_all(|_| DriveCommand::Disable);
             // done when every drive that still answers reports a state without torque
-            let off = (0..N).all(|j| !self.fresh[j] || !self.drives[j].state().is_some_and(|s| s.is_powered()));
+            let off = (0..N)
+                .all(|j| !self.fresh[j] || !self.drives[j].state().is_some_and(|s| s.is_powered()));
             if (off && cycles > 0) || cycles + 1 >= self.settings.stop_cycles {
                 // one more SYNC so that the drives take over the last (zero torque) RPDO
                 self.send(&sync);
                 self.event(Event::DrivesDisabled);
                 self.phase = Phase::Done(reason);
             } else {
-                self.phase = Phase::Stopping { reason, cycles: cycles + 1 };
+                self.phase = Phase::Stopping {
+                    reason,
+                    cycles: cycles + 1,
+                };
             }
         }
 
@@ -428,12 +507,14 @@ impl<T: Transport, const N: usize> Driver<T, N> {
         self.cycle += 1;
         self.outcome()
     }
-
 }
 
 /// The CAN IDs the driver must receive for `joints` (kernel filter list).
 pub fn receive_ids(joints: &[JointSetup]) -> Vec<u16> {
-    joints.iter().flat_map(|j| Cia402Drive::new(*j).receive_ids()).collect()
+    joints
+        .iter()
+        .flat_map(|j| Cia402Drive::new(*j).receive_ids())
+        .collect()
 }
 
 /// Runs cycles at absolute deadlines (`clock_nanosleep` TIMER_ABSTIME) until the driver is
@@ -459,6 +540,9 @@ pub fn run<T: Transport, const N: usize>(driver: &mut Driver<T, N>, stop: &Atomi
     }
 }
 
+/// What the control thread returns: the outcome, the refused real-time settings, the driver.
+pub type ControlResult<T, const N: usize> = (Outcome, Vec<String>, Driver<T, N>);
+
 /// Runs `driver` on its own thread ("ofpid-control"): applies the real-time settings and
 /// prints a warning for each one refused (before the loop starts), then [`run`]s it. The
 /// thread returns the outcome, the warnings and the driver.
@@ -466,13 +550,15 @@ pub fn spawn<T: Transport + Send + 'static, const N: usize>(
     mut driver: Driver<T, N>,
     realtime: crate::config::RealtimeConfig,
     stop: &'static AtomicBool,
-) -> std::io::Result<std::thread::JoinHandle<(Outcome, Vec<String>, Driver<T, N>)>> {
-    std::thread::Builder::new().name("ofpid-control".into()).spawn(move || {
-        let warnings = crate::rt::apply(&realtime);
-        for w in &warnings {
-            eprintln!("ofpid drive: warning: {w}");
-        }
-        let outcome = run(&mut driver, stop);
-        (outcome, warnings, driver)
-    })
+) -> std::io::Result<std::thread::JoinHandle<ControlResult<T, N>>> {
+    std::thread::Builder::new()
+        .name("ofpid-control".into())
+        .spawn(move || {
+            let warnings = crate::rt::apply(&realtime);
+            for w in &warnings {
+                eprintln!("ofpid drive: warning: {w}");
+            }
+            let outcome = run(&mut driver, stop);
+            (outcome, warnings, driver)
+        })
 }

@@ -67,7 +67,11 @@ impl BusError {
         let counters = class_bits & class::COUNTERS != 0;
         BusError {
             class: class_bits & 0x1FFF_FFFF,
-            controller: if class_bits & class::CONTROLLER != 0 { byte(1) } else { 0 },
+            controller: if class_bits & class::CONTROLLER != 0 {
+                byte(1)
+            } else {
+                0
+            },
             tx_errors: counters.then(|| byte(6)),
             rx_errors: counters.then(|| byte(7)),
         }

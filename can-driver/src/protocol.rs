@@ -93,7 +93,12 @@ pub struct Cia402Drive {
 impl Cia402Drive {
     /// A drive with the resolved joint setup; its state is unknown until its first TPDO.
     pub fn new(setup: JointSetup) -> Cia402Drive {
-        Cia402Drive { setup, state: None, last_cw: cia402::controlword::DISABLE_VOLTAGE, nmt: None }
+        Cia402Drive {
+            setup,
+            state: None,
+            last_cw: cia402::controlword::DISABLE_VOLTAGE,
+            nmt: None,
+        }
     }
 
     /// The joint setup.
@@ -114,8 +119,12 @@ impl Cia402Drive {
     /// Encodes an RPDO with `controlword` and `permille` target torque.
     pub fn encode_rpdo<F: Frame>(&self, controlword: u16, permille: i16) -> F {
         let mut buf = [0u8; 8];
-        self.setup.rpdo.put(&mut buf, objects::CONTROLWORD, controlword as u32);
-        self.setup.rpdo.put(&mut buf, objects::TARGET_TORQUE, permille as u16 as u32);
+        self.setup
+            .rpdo
+            .put(&mut buf, objects::CONTROLWORD, controlword as u32);
+        self.setup
+            .rpdo
+            .put(&mut buf, objects::TARGET_TORQUE, permille as u16 as u32);
         canopen::std_frame(self.setup.rpdo_id, &buf[..self.setup.rpdo.len()])
     }
 }
@@ -123,7 +132,11 @@ impl Cia402Drive {
 impl DriveProtocol for Cia402Drive {
     fn receive_ids(&self) -> Vec<u16> {
         let n = self.setup.node_id as u16;
-        vec![self.setup.tpdo_id, canopen::EMCY_BASE + n, canopen::HEARTBEAT_BASE + n]
+        vec![
+            self.setup.tpdo_id,
+            canopen::EMCY_BASE + n,
+            canopen::HEARTBEAT_BASE + n,
+        ]
     }
 
     fn start_frames<F: Frame>(&self) -> Vec<F> {
@@ -137,7 +150,11 @@ impl DriveProtocol for Cia402Drive {
             let status = self.setup.tpdo.get(data, objects::STATUSWORD)? as u16;
             let counts = self.setup.tpdo.get(data, objects::POSITION_ACTUAL)? as i32;
             self.state = State::from_statusword(status).or(self.state);
-            return Some(DriveEvent::Feedback { position: self.setup.scaling.counts_to_rad(counts), counts, status });
+            return Some(DriveEvent::Feedback {
+                position: self.setup.scaling.counts_to_rad(counts),
+                counts,
+                status,
+            });
         }
         if let Some((node, state)) = canopen::decode_heartbeat(frame) {
             if node == self.setup.node_id {
@@ -147,7 +164,10 @@ impl DriveProtocol for Cia402Drive {
         }
         if let Some(e) = Emergency::decode(frame) {
             if e.node == self.setup.node_id {
-                return Some(DriveEvent::Emergency { code: e.code, register: e.register });
+                return Some(DriveEvent::Emergency {
+                    code: e.code,
+                    register: e.register,
+                });
             }
         }
         None
@@ -166,7 +186,10 @@ impl DriveProtocol for Cia402Drive {
             DriveCommand::Disable => (cia402::disable_controlword(state), 0),
         };
         self.last_cw = cw;
-        (self.encode_rpdo(cw, permille), self.setup.scaling.permille_to_torque(permille))
+        (
+            self.encode_rpdo(cw, permille),
+            self.setup.scaling.permille_to_torque(permille),
+        )
     }
 
     fn status(&self) -> DriveStatus {
@@ -207,12 +230,25 @@ mod tests {
         let mut d = drive();
         // unknown state: shutdown first, zero torque
         let (f, tau): (CanFrame, f64) = d.command(DriveCommand::Enable);
-        assert_eq!((canopen::std_id(&f), f.data()), (Some(0x201), &[0x06, 0x00, 0x00, 0x00][..]));
+        assert_eq!(
+            (canopen::std_id(&f), f.data()),
+            (Some(0x201), &[0x06, 0x00, 0x00, 0x00][..])
+        );
         assert_eq!(tau, 0.0);
         // TPDO 0x181: statusword 0x0237 (operation enabled), position 0x00320000 counts
         let ev = d.on_frame(&frame(0x181, &[0x37, 0x02, 0x00, 0x00, 0x32, 0x00]));
-        assert_eq!(ev, Some(DriveEvent::Feedback { position: 3_276_800.0 / d.setup.scaling.counts_per_rad, counts: 0x0032_0000, status: 0x0237 }));
-        assert!((3_276_800.0 / d.setup.scaling.counts_per_rad - core::f64::consts::FRAC_PI_2).abs() < 1e-15);
+        assert_eq!(
+            ev,
+            Some(DriveEvent::Feedback {
+                position: 3_276_800.0 / d.setup.scaling.counts_per_rad,
+                counts: 0x0032_0000,
+                status: 0x0237
+            })
+        );
+        assert!(
+            (3_276_800.0 / d.setup.scaling.counts_per_rad - core::f64::consts::FRAC_PI_2).abs()
+                < 1e-15
+        );
         assert_eq!(d.status(), DriveStatus::Enabled);
         // -12.34 N m = -62 per mille of 200 N m = 0xFFC2; controlword 0x000F
         let (f, tau): (CanFrame, f64) = d.command(DriveCommand::Torque(-12.34));
@@ -239,7 +275,13 @@ mod tests {
     #[test]
     fn emcy_heartbeat_and_foreign_frames() {
         let mut d = drive();
-        assert_eq!(d.on_frame(&frame(0x081, &[0x10, 0x23, 0x01, 0, 0, 0, 0, 0])), Some(DriveEvent::Emergency { code: 0x2310, register: 1 }));
+        assert_eq!(
+            d.on_frame(&frame(0x081, &[0x10, 0x23, 0x01, 0, 0, 0, 0, 0])),
+            Some(DriveEvent::Emergency {
+                code: 0x2310,
+                register: 1
+            })
+        );
         let boot = d.on_frame(&frame(0x701, &[0x00])).unwrap();
         assert_eq!(boot, DriveEvent::Heartbeat(NmtState::BootUp));
         assert!(d.needs_restart(&boot));

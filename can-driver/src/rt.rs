@@ -11,7 +11,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use crate::config::RealtimeConfig;
 
 fn gettime(clock: libc::clockid_t) -> libc::timespec {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: `ts` is a valid out-pointer; clock_gettime cannot fail for these clocks.
     unsafe { libc::clock_gettime(clock, &mut ts) };
     ts
@@ -38,7 +41,14 @@ pub fn sleep_until(deadline_ns: u64, stop: &AtomicBool) {
     };
     loop {
         // SAFETY: valid timespec; the remaining-time pointer may be null with TIMER_ABSTIME.
-        let r = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        let r = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
         if r != libc::EINTR || stop.load(Ordering::Relaxed) {
             return;
         }
@@ -52,7 +62,10 @@ pub fn apply(cfg: &RealtimeConfig) -> Vec<String> {
     if cfg.lock_memory {
         // SAFETY: plain system call with flag arguments.
         if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
-            warnings.push(format!("mlockall failed ({}); page faults may delay cycles", io::Error::last_os_error()));
+            warnings.push(format!(
+                "mlockall failed ({}); page faults may delay cycles",
+                io::Error::last_os_error()
+            ));
         }
     }
     if let Some(cpu) = cfg.cpu {
@@ -67,11 +80,16 @@ pub fn apply(cfg: &RealtimeConfig) -> Vec<String> {
             }
         };
         if r != 0 {
-            warnings.push(format!("cannot pin the control thread to CPU {cpu} ({})", io::Error::last_os_error()));
+            warnings.push(format!(
+                "cannot pin the control thread to CPU {cpu} ({})",
+                io::Error::last_os_error()
+            ));
         }
     }
     if let Some(priority) = cfg.priority {
-        let param = libc::sched_param { sched_priority: priority };
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
         // SAFETY: valid param pointer; 0 = the calling thread.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
             warnings.push(format!(
@@ -124,7 +142,11 @@ mod tests {
 
     #[test]
     fn refused_settings_only_warn() {
-        let w = apply(&RealtimeConfig { priority: None, cpu: Some(100_000), lock_memory: false });
+        let w = apply(&RealtimeConfig {
+            priority: None,
+            cpu: Some(100_000),
+            lock_memory: false,
+        });
         assert_eq!(w.len(), 1);
         assert!(w[0].contains("CPU 100000"), "{w:?}");
     }

@@ -36,13 +36,15 @@ impl JointScaling {
     /// Position actual value [counts] nearest to a joint position [rad] (saturating at the
     /// i32 range).
     pub fn rad_to_counts(&self, q: f64) -> i32 {
-        nan_to_zero((q * self.counts_per_rad).round()).clamp(i32::MIN as f64, i32::MAX as f64) as i32
+        nan_to_zero((q * self.counts_per_rad).round()).clamp(i32::MIN as f64, i32::MAX as f64)
+            as i32
     }
 
     /// Target torque [per mille of rated] nearest to a joint torque [N m] (saturating at the
     /// i16 range).
     pub fn torque_to_permille(&self, tau: f64) -> i16 {
-        nan_to_zero((tau / self.nm_per_permille).round()).clamp(i16::MIN as f64, i16::MAX as f64) as i16
+        nan_to_zero((tau / self.nm_per_permille).round()).clamp(i16::MIN as f64, i16::MAX as f64)
+            as i16
     }
 
     /// Joint torque [N m] of a target torque [per mille of rated].

@@ -20,18 +20,33 @@ pub fn bus_models<const N: usize>(
     actuator: &ActuatorConfig<N>,
 ) -> Result<(SensorConfig, ActuatorConfig<N>), CanConfigError> {
     let joints = can.resolve(N, period)?;
-    let bad = |field: &str, reason: &str| CanConfigError { field: field.into(), reason: reason.into() };
+    let bad = |field: &str, reason: &str| CanConfigError {
+        field: field.into(),
+        reason: reason.into(),
+    };
     if sensor.counts_per_rev.is_some() || sensor.counts_per_rad.is_some() {
-        return Err(bad("sensor.counts_per_rev", "the encoder resolution comes from [can] (counts_per_rev, gear_ratio); remove it"));
+        return Err(bad(
+            "sensor.counts_per_rev",
+            "the encoder resolution comes from [can] (counts_per_rev, gear_ratio); remove it",
+        ));
     }
     if actuator.torque_step.is_some() {
-        return Err(bad("actuator.torque_step", "the torque step comes from [can] (per mille of rated_torque); remove it"));
+        return Err(bad(
+            "actuator.torque_step",
+            "the torque step comes from [can] (per mille of rated_torque); remove it",
+        ));
     }
     if actuator.delay_samples != 0 {
-        return Err(bad("actuator.delay_samples", "the bus has one sample of delay by itself; remove it"));
+        return Err(bad(
+            "actuator.delay_samples",
+            "the bus has one sample of delay by itself; remove it",
+        ));
     }
     if actuator.torque_limit.is_some() {
-        return Err(bad("actuator.torque_limit", "with [can] the driver clamps the torque: use controller.torque_limit"));
+        return Err(bad(
+            "actuator.torque_limit",
+            "with [can] the driver clamps the torque: use controller.torque_limit",
+        ));
     }
     let c = joints[0].scaling.counts_per_rad;
     if let Some(j) = joints.iter().position(|j| j.scaling.counts_per_rad != c) {
@@ -40,9 +55,17 @@ pub fn bus_models<const N: usize>(
             "the simulated sensor has one resolution for all joints: counts_per_rev * gear_ratio must be equal",
         ));
     }
-    let sensor = SensorConfig { counts_per_rad: Some(c), counts_per_rev: None, ..*sensor };
+    let sensor = SensorConfig {
+        counts_per_rad: Some(c),
+        counts_per_rev: None,
+        ..*sensor
+    };
     let step = Vector::<N>::from_fn(|j, _| joints[j].scaling.nm_per_permille);
-    let actuator = ActuatorConfig { torque_step: Some(step), torque_limit: None, delay_samples: 1 };
+    let actuator = ActuatorConfig {
+        torque_step: Some(step),
+        torque_limit: None,
+        delay_samples: 1,
+    };
     Ok((sensor, actuator))
 }
 
@@ -62,7 +85,13 @@ mod tests {
     #[test]
     fn models_match_the_codecs_bit_for_bit() {
         let c = can();
-        let (s, a) = bus_models::<2>(&c, 1e-3, &SensorConfig::default(), &ActuatorConfig::default()).unwrap();
+        let (s, a) = bus_models::<2>(
+            &c,
+            1e-3,
+            &SensorConfig::default(),
+            &ActuatorConfig::default(),
+        )
+        .unwrap();
         let joints = c.resolve(2, 1e-3).unwrap();
         let mut sensor = Sensor::<2>::new(s).unwrap();
         let act = Actuator::<2>::new(a).unwrap();
@@ -72,29 +101,72 @@ mod tests {
             for j in 0..2 {
                 let sc = joints[j].scaling;
                 let q = if j == 0 { x } else { -x };
-                assert_eq!(m[j], sc.counts_to_rad(sc.rad_to_counts(q)), "sensor, joint {j}");
+                assert_eq!(
+                    m[j],
+                    sc.counts_to_rad(sc.rad_to_counts(q)),
+                    "sensor, joint {j}"
+                );
             }
             let tau = Vector::<2>::new(x * 97.3, x * 11.1);
-            assert_eq!(act.shape(&tau)[0], joints[0].scaling.permille_to_torque(joints[0].scaling.torque_to_permille(tau[0])));
-            assert_eq!(act.shape(&tau)[1], joints[1].scaling.permille_to_torque(joints[1].scaling.torque_to_permille(tau[1])));
+            assert_eq!(
+                act.shape(&tau)[0],
+                joints[0]
+                    .scaling
+                    .permille_to_torque(joints[0].scaling.torque_to_permille(tau[0]))
+            );
+            assert_eq!(
+                act.shape(&tau)[1],
+                joints[1]
+                    .scaling
+                    .permille_to_torque(joints[1].scaling.torque_to_permille(tau[1]))
+            );
         }
         // one sample of delay
         let mut act = Actuator::<2>::new(a).unwrap();
-        assert_eq!(act.apply(&Vector::<2>::new(10.0, 1.0)), Vector::<2>::zeros());
-        assert_eq!(act.apply(&Vector::<2>::zeros()), Vector::<2>::new(10.0, 1.0));
+        assert_eq!(
+            act.apply(&Vector::<2>::new(10.0, 1.0)),
+            Vector::<2>::zeros()
+        );
+        assert_eq!(
+            act.apply(&Vector::<2>::zeros()),
+            Vector::<2>::new(10.0, 1.0)
+        );
     }
 
     #[test]
     fn conflicting_sections_are_named() {
         let c = can();
-        let s = SensorConfig { counts_per_rev: Some(4096.0), ..Default::default() };
-        assert_eq!(bus_models::<2>(&c, 1e-3, &s, &ActuatorConfig::default()).unwrap_err().field, "sensor.counts_per_rev");
-        let a = ActuatorConfig::<2> { delay_samples: 2, ..Default::default() };
-        assert_eq!(bus_models::<2>(&c, 1e-3, &SensorConfig::default(), &a).unwrap_err().field, "actuator.delay_samples");
+        let s = SensorConfig {
+            counts_per_rev: Some(4096.0),
+            ..Default::default()
+        };
+        assert_eq!(
+            bus_models::<2>(&c, 1e-3, &s, &ActuatorConfig::default())
+                .unwrap_err()
+                .field,
+            "sensor.counts_per_rev"
+        );
+        let a = ActuatorConfig::<2> {
+            delay_samples: 2,
+            ..Default::default()
+        };
+        assert_eq!(
+            bus_models::<2>(&c, 1e-3, &SensorConfig::default(), &a)
+                .unwrap_err()
+                .field,
+            "actuator.delay_samples"
+        );
         let mut d = c.clone();
         d.joints[1].gear_ratio = 50.0;
         assert_eq!(
-            bus_models::<2>(&d, 1e-3, &SensorConfig::default(), &ActuatorConfig::default()).unwrap_err().field,
+            bus_models::<2>(
+                &d,
+                1e-3,
+                &SensorConfig::default(),
+                &ActuatorConfig::default()
+            )
+            .unwrap_err()
+            .field,
             "can.joints[1].counts_per_rev"
         );
     }

@@ -178,7 +178,13 @@ impl<const N: usize> TelemetrySender<N> {
     /// A sender whose records go nowhere but are counted (for tests and `--check`).
     pub fn sink(capacity: usize) -> (TelemetrySender<N>, Receiver<Record<N>>) {
         let (tx, rx) = crossbeam_channel::bounded(capacity);
-        (TelemetrySender { tx, drops: Arc::new(AtomicU64::new(0)) }, rx)
+        (
+            TelemetrySender {
+                tx,
+                drops: Arc::new(AtomicU64::new(0)),
+            },
+            rx,
+        )
     }
 }
 
@@ -220,7 +226,12 @@ impl Stats {
         }
         values.sort_by(f64::total_cmp);
         let at = |p: f64| values[((values.len() - 1) as f64 * p).round() as usize];
-        Stats { count: values.len(), p50: at(0.5), p99: at(0.99), max: values[values.len() - 1] }
+        Stats {
+            count: values.len(),
+            p50: at(0.5),
+            p99: at(0.99),
+            max: values[values.len() - 1],
+        }
     }
 }
 
@@ -250,7 +261,11 @@ pub struct Summary {
 impl std::fmt::Display for Summary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let us = |s: f64| s * 1e6;
-        writeln!(f, "cycles {} (running {}), frames {}, telemetry drops {}", self.cycles, self.samples, self.frames, self.dropped)?;
+        writeln!(
+            f,
+            "cycles {} (running {}), frames {}, telemetry drops {}",
+            self.cycles, self.samples, self.frames, self.dropped
+        )?;
         writeln!(
             f,
             "period jitter |dT|: p50 {:.1} us, p99 {:.1} us, max {:.1} us; late cycles {}",
@@ -278,7 +293,11 @@ pub fn candump_frame(frame: &CanFrame, out: &mut String) {
     let id = raw.can_id;
     let len = (raw.can_dlc as usize).min(8);
     if id & libc::CAN_ERR_FLAG != 0 {
-        let _ = write!(out, "{:08X}#", id & (libc::CAN_ERR_MASK | libc::CAN_ERR_FLAG));
+        let _ = write!(
+            out,
+            "{:08X}#",
+            id & (libc::CAN_ERR_MASK | libc::CAN_ERR_FLAG)
+        );
     } else if id & libc::CAN_EFF_FLAG != 0 {
         let _ = write!(out, "{:08X}#", id & libc::CAN_EFF_MASK);
     } else {
@@ -390,7 +409,14 @@ fn write_all<const N: usize>(
                 if let Some(w) = log.as_mut() {
                     line.clear();
                     candump_frame(&frame, &mut line);
-                    writeln!(w, "({}.{:06}) {} {}", wall_ns / 1_000_000_000, (wall_ns % 1_000_000_000) / 1000, opts.iface, line)?;
+                    writeln!(
+                        w,
+                        "({}.{:06}) {} {}",
+                        wall_ns / 1_000_000_000,
+                        (wall_ns % 1_000_000_000) / 1000,
+                        opts.iface,
+                        line
+                    )?;
                 }
             }
             Record::Cycle(c) => {
@@ -444,7 +470,7 @@ fn write_all<const N: usize>(
 /// Restarts a CAN interface after bus-off through netlink (`ip link set IFACE type can
 /// restart`); returns what happened.
 fn restart_interface(iface: &str) -> String {
-    match socketcan::CanInterface::open(iface).and_then(|i| i.restart().map_err(Into::into)) {
+    match socketcan::CanInterface::open(iface).and_then(|i| i.restart()) {
         Ok(()) => format!("{iface}: restarted after bus-off"),
         Err(e) => format!("{iface}: restart after bus-off not possible: {e}"),
     }
@@ -462,13 +488,22 @@ mod tests {
         candump_frame(&f, &mut s);
         assert_eq!(s, "181#3702AB");
         s.clear();
-        candump_frame(&CanFrame::new(StandardId::new(0x80).unwrap(), &[]).unwrap(), &mut s);
+        candump_frame(
+            &CanFrame::new(StandardId::new(0x80).unwrap(), &[]).unwrap(),
+            &mut s,
+        );
         assert_eq!(s, "080#");
         s.clear();
-        candump_frame(&CanFrame::new(ExtendedId::new(0x1ABCDE).unwrap(), &[1]).unwrap(), &mut s);
+        candump_frame(
+            &CanFrame::new(ExtendedId::new(0x1ABCDE).unwrap(), &[1]).unwrap(),
+            &mut s,
+        );
         assert_eq!(s, "001ABCDE#01");
         s.clear();
-        candump_frame(&CanFrame::new_remote(StandardId::new(0x7FF).unwrap(), 0).unwrap(), &mut s);
+        candump_frame(
+            &CanFrame::new_remote(StandardId::new(0x7FF).unwrap(), 0).unwrap(),
+            &mut s,
+        );
         assert_eq!(s, "7FF#R");
     }
 
@@ -484,11 +519,20 @@ mod tests {
     #[test]
     fn full_channel_counts_drops() {
         let (tx, rx) = TelemetrySender::<2>::sink(1);
-        tx.emit(Record::Event { cycle: 0, event: Event::AllEnabled });
-        tx.emit(Record::Event { cycle: 1, event: Event::AllEnabled });
+        tx.emit(Record::Event {
+            cycle: 0,
+            event: Event::AllEnabled,
+        });
+        tx.emit(Record::Event {
+            cycle: 1,
+            event: Event::AllEnabled,
+        });
         assert_eq!(tx.drops(), 1);
         drop(rx);
-        tx.emit(Record::Event { cycle: 2, event: Event::AllEnabled });
+        tx.emit(Record::Event {
+            cycle: 2,
+            event: Event::AllEnabled,
+        });
         assert_eq!(tx.drops(), 2);
     }
 }

@@ -41,12 +41,18 @@ impl SocketTransport {
         if receive_ids.is_empty() {
             socket.set_filter_drop_all()?;
         } else {
-            let filters: Vec<CanFilter> = receive_ids.iter().map(|&id| CanFilter::new(id as u32, mask)).collect();
+            let filters: Vec<CanFilter> = receive_ids
+                .iter()
+                .map(|&id| CanFilter::new(id as u32, mask))
+                .collect();
             socket.set_filters(&filters)?;
         }
         socket.set_error_filter_accept_all()?;
         socket.set_nonblocking(true)?;
-        Ok(SocketTransport { socket, send_retry_ns: 2_000_000 })
+        Ok(SocketTransport {
+            socket,
+            send_retry_ns: 2_000_000,
+        })
     }
 
     /// The socket, e.g. for its file descriptor.
@@ -66,13 +72,24 @@ fn wait_readable(fd: i32, deadline_ns: u64) -> io::Result<bool> {
         return Ok(false);
     }
     let left = deadline_ns - now;
-    let ts = libc::timespec { tv_sec: (left / 1_000_000_000) as libc::time_t, tv_nsec: (left % 1_000_000_000) as libc::c_long };
-    let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+    let ts = libc::timespec {
+        tv_sec: (left / 1_000_000_000) as libc::time_t,
+        tv_nsec: (left % 1_000_000_000) as libc::c_long,
+    };
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
     // SAFETY: one valid pollfd, valid timespec, no signal mask change.
     let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
     if r < 0 {
         let e = io::Error::last_os_error();
-        return if e.kind() == io::ErrorKind::Interrupted { Ok(true) } else { Err(e) };
+        return if e.kind() == io::ErrorKind::Interrupted {
+            Ok(true)
+        } else {
+            Err(e)
+        };
     }
     Ok(r > 0)
 }
@@ -100,7 +117,10 @@ impl Transport for SocketTransport {
         loop {
             match self.socket.read_frame() {
                 Ok(f) => return Ok(Some(f)),
-                Err(e) if e.kind() == io::ErrorKind::WouldBlock || e.kind() == io::ErrorKind::Interrupted => {
+                Err(e)
+                    if e.kind() == io::ErrorKind::WouldBlock
+                        || e.kind() == io::ErrorKind::Interrupted =>
+                {
                     if !wait_readable(self.socket.as_raw_fd(), deadline_ns)? {
                         return Ok(None);
                     }

@@ -21,8 +21,8 @@ use std::io;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 
-use ofpid_plant::{Plant, RobotSim, Sensor};
 use ofpid_core::Vector;
+use ofpid_plant::{Plant, RobotSim, Sensor};
 use socketcan::CanFrame;
 
 use crate::canopen::{self, objects, Emergency, NmtCommand, NmtState};
@@ -112,7 +112,10 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
         realtime: bool,
     ) -> io::Result<Self> {
         if joints.len() != N {
-            return Err(io::Error::new(io::ErrorKind::InvalidInput, format!("{} drives for {N} joints", joints.len())));
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                format!("{} drives for {N} joints", joints.len()),
+            ));
         }
         robot.set_brake(true);
         Ok(VirtualDrive {
@@ -164,7 +167,7 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
 
     /// Running time (s since t = 0), once every drive has been enabled.
     pub fn time(&self) -> Option<f64> {
-        self.running.then(|| self.k as f64 * self.period)
+        self.running.then_some(self.k as f64 * self.period)
     }
 
     /// The drives' CiA 402 states.
@@ -199,7 +202,11 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
                 self.heartbeats()?;
                 self.next_heartbeat_ns = now + HEARTBEAT_NS;
             }
-            let deadline = if self.realtime { next_tick } else { now + 20_000_000 };
+            let deadline = if self.realtime {
+                next_tick
+            } else {
+                now + 20_000_000
+            };
             if let Some(frame) = self.transport.recv(deadline.min(self.next_heartbeat_ns))? {
                 self.on_frame(&frame)?;
             }
@@ -244,12 +251,17 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
         if canopen::is_sync(frame, self.sync_id) {
             return self.on_sync();
         }
-        let Some(id) = canopen::std_id(frame) else { return Ok(()) };
+        let Some(id) = canopen::std_id(frame) else {
+            return Ok(());
+        };
         for j in 0..N {
             if id == self.joints[j].rpdo_id && self.nmt[j] == NmtState::Operational {
                 use embedded_can::Frame as _;
                 let l = &self.joints[j].rpdo;
-                if let (Some(cw), Some(t)) = (l.get(frame.data(), objects::CONTROLWORD), l.get(frame.data(), objects::TARGET_TORQUE)) {
+                if let (Some(cw), Some(t)) = (
+                    l.get(frame.data(), objects::CONTROLWORD),
+                    l.get(frame.data(), objects::TARGET_TORQUE),
+                ) {
                     self.pending[j] = Some((cw as u16, t as i16));
                 }
             }
@@ -269,7 +281,8 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
                     self.last_cw[j] = 0;
                 }
                 self.pending[j] = None;
-                let f = canopen::encode_heartbeat::<CanFrame>(self.joints[j].node_id, NmtState::BootUp);
+                let f =
+                    canopen::encode_heartbeat::<CanFrame>(self.joints[j].node_id, NmtState::BootUp);
                 self.send(&f)?;
             }
         }
@@ -286,14 +299,17 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
         let t = self.time();
         let p = self.plan;
         if p.joint < N {
-            if t.is_some_and(|t| p.fault_at.is_some_and(|f| t >= f - 1e-12)) && !self.state[p.joint].is_fault() {
+            if t.is_some_and(|t| p.fault_at.is_some_and(|f| t >= f - 1e-12))
+                && !self.state[p.joint].is_fault()
+            {
                 self.control.fault[p.joint].store(true, Ordering::Relaxed);
             }
             if t.is_some_and(|t| p.silent_after.is_some_and(|s| t >= s - 1e-12)) {
                 self.control.silent[p.joint].store(true, Ordering::Relaxed);
             }
             if t.is_some() {
-                self.control.drop_per_mille[p.joint].store((p.drop_fraction * 1000.0).round() as u32, Ordering::Relaxed);
+                self.control.drop_per_mille[p.joint]
+                    .store((p.drop_fraction * 1000.0).round() as u32, Ordering::Relaxed);
                 self.control.late_us[p.joint].store(p.late_us, Ordering::Relaxed);
             }
         }
@@ -309,13 +325,21 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
             }
             if self.control.fault[j].swap(false, Ordering::Relaxed) {
                 self.state[j] = State::Fault;
-                let e = Emergency { node: self.joints[j].node_id, code: 0x2310, register: 0x03 };
+                let e = Emergency {
+                    node: self.joints[j].node_id,
+                    code: 0x2310,
+                    register: 0x03,
+                };
                 self.send(&e.encode::<CanFrame>())?;
             }
         }
         for j in 0..N {
             let enabled = self.state[j] == State::OperationEnabled;
-            self.torque[j] = if enabled { self.joints[j].scaling.permille_to_torque(self.command[j]) } else { 0.0 };
+            self.torque[j] = if enabled {
+                self.joints[j].scaling.permille_to_torque(self.command[j])
+            } else {
+                0.0
+            };
             if self.robot.brake()[j] == enabled {
                 self.robot.set_joint_brake(j, !enabled);
             }
@@ -326,13 +350,22 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
         }
         // 2. sample and report
         let q = self.robot.q();
-        let measured = if self.running { self.sensor.measure(&q) } else { q };
-        let late = (0..N).map(|j| self.control.late_us[j].load(Ordering::Relaxed)).max().unwrap_or(0);
+        let measured = if self.running {
+            self.sensor.measure(&q)
+        } else {
+            q
+        };
+        let late = (0..N)
+            .map(|j| self.control.late_us[j].load(Ordering::Relaxed))
+            .max()
+            .unwrap_or(0);
         if late > 0 {
             sleep_until(monotonic_ns() + late * 1000, &AtomicBool::new(false));
         }
         for j in 0..N {
-            if self.nmt[j] != NmtState::Operational || self.control.silent[j].load(Ordering::Relaxed) {
+            if self.nmt[j] != NmtState::Operational
+                || self.control.silent[j].load(Ordering::Relaxed)
+            {
                 continue;
             }
             let drop = self.control.drop_per_mille[j].load(Ordering::Relaxed);
@@ -341,9 +374,21 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
             }
             let s = &self.joints[j];
             let mut buf = [0u8; 8];
-            s.tpdo.put(&mut buf, objects::STATUSWORD, self.state[j].statusword() as u32);
-            s.tpdo.put(&mut buf, objects::POSITION_ACTUAL, s.scaling.rad_to_counts(measured[j]) as u32);
-            s.tpdo.put(&mut buf, objects::TORQUE_ACTUAL, s.scaling.torque_to_permille(self.torque[j]) as u16 as u32);
+            s.tpdo.put(
+                &mut buf,
+                objects::STATUSWORD,
+                self.state[j].statusword() as u32,
+            );
+            s.tpdo.put(
+                &mut buf,
+                objects::POSITION_ACTUAL,
+                s.scaling.rad_to_counts(measured[j]) as u32,
+            );
+            s.tpdo.put(
+                &mut buf,
+                objects::TORQUE_ACTUAL,
+                s.scaling.torque_to_permille(self.torque[j]) as u16 as u32,
+            );
             let v = (self.robot.dq()[j] * s.scaling.counts_per_rad).round() as i32;
             s.tpdo.put(&mut buf, objects::VELOCITY_ACTUAL, v as u32);
             let f = canopen::std_frame::<CanFrame>(s.tpdo_id, &buf[..s.tpdo.len()]);

@@ -68,7 +68,14 @@ fn the_cycle_does_not_allocate() {
         restart_on_bus_off: false,
     };
     let (tx, writer) = spawn_writer::<2>(opts, 1 << 16).unwrap();
-    let mut d = Driver::new(transport, &joints, Regulator::new(setup.controller).unwrap(), settings, tx).unwrap();
+    let mut d = Driver::new(
+        transport,
+        &joints,
+        Regulator::new(setup.controller).unwrap(),
+        settings,
+        tx,
+    )
+    .unwrap();
     let mut next = monotonic_ns();
     let never = std::sync::atomic::AtomicBool::new(false);
     let mut cycle = |d: &mut Driver<SocketTransport, 2>| {

@@ -32,34 +32,67 @@ fn feedback_loss_gives_zero_torque_within_3_cycles() {
     require_can(iface);
     let setup = example();
     let dir = scratch("loss");
-    let vd = Virtual::start(&setup, iface, FaultPlan { joint: 1, silent_after: Some(0.5), ..Default::default() }, false);
+    let vd = Virtual::start(
+        &setup,
+        iface,
+        FaultPlan {
+            joint: 1,
+            silent_after: Some(0.5),
+            ..Default::default()
+        },
+        false,
+    );
     let run = drive(&setup, iface, true, Some(2.0), &dir);
     vd.finish();
     assert_eq!(run.outcome, Outcome::Watchdog { joint: 1 });
     assert!(
-        run.summary.events.iter().any(|e| e.contains("watchdog: joint 2 feedback missing for 3 cycles")),
+        run.summary
+            .events
+            .iter()
+            .any(|e| e.contains("watchdog: joint 2 feedback missing for 3 cycles")),
         "{:?}",
         run.summary.events
     );
     let iv = intervals(&read_log(&run.log));
     // the first SYNC after joint 2's last TPDO, once running (non-zero torque sent before)
-    let running = iv.iter().position(|f| f.iter().any(|(id, d)| *id == 0x202 && torque(d) != 0)).unwrap();
-    let lost = running + iv[running..].iter().position(|f| !f.iter().any(|(id, _)| *id == 0x182)).unwrap();
+    let running = iv
+        .iter()
+        .position(|f| f.iter().any(|(id, d)| *id == 0x202 && torque(d) != 0))
+        .unwrap();
+    let lost = running
+        + iv[running..]
+            .iter()
+            .position(|f| !f.iter().any(|(id, _)| *id == 0x182))
+            .unwrap();
     let zero_at = lost
         + iv[lost..]
             .iter()
             .position(|f| {
-                [0x201, 0x202].iter().all(|want| f.iter().any(|(id, d)| id == want && torque(d) == 0 && d[0] & 0x04 == 0))
+                [0x201, 0x202].iter().all(|want| {
+                    f.iter()
+                        .any(|(id, d)| id == want && torque(d) == 0 && d[0] & 0x04 == 0)
+                })
             })
             .unwrap();
-    assert!(zero_at - lost < 3, "zero torque and disable {} cycles after the loss", zero_at - lost);
+    assert!(
+        zero_at - lost < 3,
+        "zero torque and disable {} cycles after the loss",
+        zero_at - lost
+    );
     // nothing but zero torque afterwards
     for f in &iv[zero_at..] {
-        assert!(f.iter().filter(|(id, _)| *id == 0x201 || *id == 0x202).all(|(_, d)| torque(d) == 0));
+        assert!(f
+            .iter()
+            .filter(|(id, _)| *id == 0x201 || *id == 0x202)
+            .all(|(_, d)| torque(d) == 0));
     }
     // the CSV stops at the last sample with all feedback
     let (_, rows) = read_csv(&run.csv);
-    assert!((rows.last().unwrap()[0] - 0.5).abs() < 0.0015, "last sample at {}", rows.last().unwrap()[0]);
+    assert!(
+        (rows.last().unwrap()[0] - 0.5).abs() < 0.0015,
+        "last sample at {}",
+        rows.last().unwrap()[0]
+    );
 }
 
 #[test]
@@ -68,26 +101,63 @@ fn drive_fault_is_reported_and_not_driven() {
     require_can(iface);
     let setup = example();
     let dir = scratch("fault");
-    let vd = Virtual::start(&setup, iface, FaultPlan { joint: 0, fault_at: Some(0.3), ..Default::default() }, false);
+    let vd = Virtual::start(
+        &setup,
+        iface,
+        FaultPlan {
+            joint: 0,
+            fault_at: Some(0.3),
+            ..Default::default()
+        },
+        false,
+    );
     let run = drive(&setup, iface, true, Some(2.0), &dir);
     // the virtual drives' own view: joint 1 in fault, joint 2 switched off by the driver
     std::thread::sleep(std::time::Duration::from_millis(50));
     vd.finish();
     assert_eq!(run.outcome, Outcome::Fault { joint: 0 });
     let ev = &run.summary.events;
-    assert!(ev.iter().any(|e| e.contains("joint 1: EMCY code 0x2310")), "{ev:?}");
-    assert!(ev.iter().any(|e| e.contains("joint 1: drive in fault")), "{ev:?}");
+    assert!(
+        ev.iter().any(|e| e.contains("joint 1: EMCY code 0x2310")),
+        "{ev:?}"
+    );
+    assert!(
+        ev.iter().any(|e| e.contains("joint 1: drive in fault")),
+        "{ev:?}"
+    );
     assert!(ev.iter().any(|e| e.contains("drives disabled")), "{ev:?}");
     let iv = intervals(&read_log(&run.log));
-    let faulted = iv.iter().position(|f| f.iter().any(|(id, d)| *id == 0x181 && State::from_statusword(u16::from_le_bytes([d[0], d[1]])) == Some(State::Fault))).unwrap();
+    let faulted = iv
+        .iter()
+        .position(|f| {
+            f.iter().any(|(id, d)| {
+                *id == 0x181
+                    && State::from_statusword(u16::from_le_bytes([d[0], d[1]]))
+                        == Some(State::Fault)
+            })
+        })
+        .unwrap();
     // from the cycle that saw the fault on, every RPDO carries zero torque and no enable
     for f in &iv[faulted..] {
         for (id, d) in f.iter().filter(|(id, _)| *id == 0x201 || *id == 0x202) {
             assert_eq!(torque(d), 0, "RPDO 0x{id:03X} {d:02X?} after the fault");
-            assert_ne!(d[0] & 0x0F, 0x0F, "enable operation sent after the fault: 0x{id:03X} {d:02X?}");
+            assert_ne!(
+                d[0] & 0x0F,
+                0x0F,
+                "enable operation sent after the fault: 0x{id:03X} {d:02X?}"
+            );
         }
     }
     // joint 2 ended switched off
-    let last_sw = iv.iter().rev().flat_map(|f| f.iter()).find(|(id, _)| *id == 0x182).map(|(_, d)| u16::from_le_bytes([d[0], d[1]])).unwrap();
-    assert!(!State::from_statusword(last_sw).unwrap().is_powered(), "joint 2 statusword 0x{last_sw:04X}");
+    let last_sw = iv
+        .iter()
+        .rev()
+        .flat_map(|f| f.iter())
+        .find(|(id, _)| *id == 0x182)
+        .map(|(_, d)| u16::from_le_bytes([d[0], d[1]]))
+        .unwrap();
+    assert!(
+        !State::from_statusword(last_sw).unwrap().is_powered(),
+        "joint 2 statusword 0x{last_sw:04X}"
+    );
 }

@@ -24,27 +24,60 @@ fn lockstep_reproduces_the_simulation_over_2_s() {
 
     // the same config through ofpid-plant's closed loop with the bus models
     let period = setup.controller.sample_period;
-    let (sensor, actuator) = sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
-    let settings = ofpid_plant::SimSettings { duration: 2.0, ..setup.simulation };
-    let simulated = ofpid_plant::simulate(&setup.controller, TwoLinkArm::new(setup.plant).unwrap(), &sensor, &actuator, &settings).unwrap();
+    let (sensor, actuator) =
+        sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
+    let settings = ofpid_plant::SimSettings {
+        duration: 2.0,
+        ..setup.simulation
+    };
+    let simulated = ofpid_plant::simulate(
+        &setup.controller,
+        TwoLinkArm::new(setup.plant).unwrap(),
+        &sensor,
+        &actuator,
+        &settings,
+    )
+    .unwrap();
 
     let (header, rows) = read_csv(&run.csv);
     assert_eq!(header[..5], ["t", "q1", "q2", "tau1", "tau2"]);
-    assert_eq!(rows.len(), simulated.trace.samples.len(), "one CSV row per sample from t = 0 to 2 s");
+    assert_eq!(
+        rows.len(),
+        simulated.trace.samples.len(),
+        "one CSV row per sample from t = 0 to 2 s"
+    );
     let mut worst = 0.0f64;
     for (row, s) in rows.iter().zip(&simulated.trace.samples) {
         assert!((row[0] - s.t).abs() < 1e-9, "t {} vs {}", row[0], s.t);
         for j in 0..2 {
             worst = worst.max((row[1 + j] - s.q[j]).abs());
             // the driver sees the encoder: identical to the simulated measurement
-            assert!((row[1 + j] - s.q_measured[j]).abs() < 1e-12, "t {}: q{} bus {} sim {}", s.t, j + 1, row[1 + j], s.q_measured[j]);
-            assert!((row[3 + j] - s.tau[j]).abs() < 1e-9, "t {}: tau{} bus {} sim {}", s.t, j + 1, row[3 + j], s.tau[j]);
+            assert!(
+                (row[1 + j] - s.q_measured[j]).abs() < 1e-12,
+                "t {}: q{} bus {} sim {}",
+                s.t,
+                j + 1,
+                row[1 + j],
+                s.q_measured[j]
+            );
+            assert!(
+                (row[3 + j] - s.tau[j]).abs() < 1e-9,
+                "t {}: tau{} bus {} sim {}",
+                s.t,
+                j + 1,
+                row[3 + j],
+                s.tau[j]
+            );
         }
     }
     assert!(worst < 1e-6, "max |q_bus - q_sim| = {worst} rad");
     // and the arm really moved to the setpoint's neighbourhood
     let last = rows.last().unwrap();
-    assert!((last[1] - setup.controller.setpoint[0]).abs() < 0.05, "q1(2 s) = {}", last[1]);
+    assert!(
+        (last[1] - setup.controller.setpoint[0]).abs() < 0.05,
+        "q1(2 s) = {}",
+        last[1]
+    );
 }
 
 /// The same through the binaries: `ofpid virtual-drive` and `ofpid drive --lockstep` as
@@ -67,10 +100,22 @@ fn cli_drive_and_virtual_drive_reproduce_ofpid_simulate() {
         .status()
         .unwrap();
     assert!(st.success(), "ofpid simulate failed");
-    let vd = Proc::spawn(std::process::Command::new(&bin).args(["virtual-drive", "--iface", iface, "--config"]).arg(&config));
+    let vd = Proc::spawn(
+        std::process::Command::new(&bin)
+            .args(["virtual-drive", "--iface", iface, "--config"])
+            .arg(&config),
+    );
     let (bus_csv, bus_log) = (dir.join("bus.csv"), dir.join("bus.log"));
     let st = std::process::Command::new(&bin)
-        .args(["drive", "--iface", iface, "--lockstep", "--duration", "2", "--config"])
+        .args([
+            "drive",
+            "--iface",
+            iface,
+            "--lockstep",
+            "--duration",
+            "2",
+            "--config",
+        ])
         .arg(&config)
         .arg("--csv")
         .arg(&bus_csv)
@@ -80,21 +125,47 @@ fn cli_drive_and_virtual_drive_reproduce_ofpid_simulate() {
         .unwrap();
     let vd_status = vd.terminate();
     assert!(st.success(), "ofpid drive failed: {st}");
-    assert!(vd_status.success(), "ofpid virtual-drive did not exit cleanly on SIGTERM: {vd_status}");
+    assert!(
+        vd_status.success(),
+        "ofpid virtual-drive did not exit cleanly on SIGTERM: {vd_status}"
+    );
 
     let (sh, sim) = read_csv(&sim_csv);
     let (bh, bus) = read_csv(&bus_csv);
     assert_eq!(bh, ["t", "q1", "q2", "tau1", "tau2"]);
     assert_eq!(sh[..5], bh[..]);
-    assert_eq!(bus.len(), sim.len(), "rows: bus {} sim {}", bus.len(), sim.len());
-    let qm = sh.iter().position(|h| h == "q_meas1").expect("simulate CSV has q_meas1");
+    assert_eq!(
+        bus.len(),
+        sim.len(),
+        "rows: bus {} sim {}",
+        bus.len(),
+        sim.len()
+    );
+    let qm = sh
+        .iter()
+        .position(|h| h == "q_meas1")
+        .expect("simulate CSV has q_meas1");
     let mut worst = 0.0f64;
     for (b, s) in bus.iter().zip(&sim) {
         assert!((b[0] - s[0]).abs() < 1e-9);
         for j in 0..2 {
             worst = worst.max((b[1 + j] - s[1 + j]).abs());
-            assert!((b[1 + j] - s[qm + j]).abs() < 1e-12, "t {}: q{} bus {} sim measured {}", s[0], j + 1, b[1 + j], s[qm + j]);
-            assert!((b[3 + j] - s[3 + j]).abs() < 1e-9, "t {}: tau{} bus {} sim {}", s[0], j + 1, b[3 + j], s[3 + j]);
+            assert!(
+                (b[1 + j] - s[qm + j]).abs() < 1e-12,
+                "t {}: q{} bus {} sim measured {}",
+                s[0],
+                j + 1,
+                b[1 + j],
+                s[qm + j]
+            );
+            assert!(
+                (b[3 + j] - s[3 + j]).abs() < 1e-9,
+                "t {}: tau{} bus {} sim {}",
+                s[0],
+                j + 1,
+                b[3 + j],
+                s[3 + j]
+            );
         }
     }
     assert!(worst < 1e-6, "max |q_bus - q_sim| = {worst} rad over 2 s");
@@ -111,19 +182,44 @@ fn late_replies_do_not_change_the_lockstep_trajectory() {
     require_can(iface);
     let setup = example();
     let dir = scratch("late");
-    let vd = Virtual::start(&setup, iface, FaultPlan { joint: 1, late_us: 3_000, ..Default::default() }, false);
+    let vd = Virtual::start(
+        &setup,
+        iface,
+        FaultPlan {
+            joint: 1,
+            late_us: 3_000,
+            ..Default::default()
+        },
+        false,
+    );
     let run = drive(&setup, iface, true, Some(0.3), &dir);
     vd.finish();
     assert_eq!(run.outcome, Outcome::Completed);
     let period = setup.controller.sample_period;
-    let (sensor, actuator) = sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
-    let settings = ofpid_plant::SimSettings { duration: 0.3, ..setup.simulation };
-    let simulated = ofpid_plant::simulate(&setup.controller, TwoLinkArm::new(setup.plant).unwrap(), &sensor, &actuator, &settings).unwrap();
+    let (sensor, actuator) =
+        sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
+    let settings = ofpid_plant::SimSettings {
+        duration: 0.3,
+        ..setup.simulation
+    };
+    let simulated = ofpid_plant::simulate(
+        &setup.controller,
+        TwoLinkArm::new(setup.plant).unwrap(),
+        &sensor,
+        &actuator,
+        &settings,
+    )
+    .unwrap();
     let (_, rows) = read_csv(&run.csv);
     assert_eq!(rows.len(), simulated.trace.samples.len());
     for (row, s) in rows.iter().zip(&simulated.trace.samples) {
         for j in 0..2 {
-            assert!((row[1 + j] - s.q_measured[j]).abs() < 1e-12, "t {}: q{}", s.t, j + 1);
+            assert!(
+                (row[1 + j] - s.q_measured[j]).abs() < 1e-12,
+                "t {}: q{}",
+                s.t,
+                j + 1
+            );
         }
     }
 }

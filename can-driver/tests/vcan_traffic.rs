@@ -17,9 +17,14 @@ use ofpid_plant::TwoLinkArm;
 use socketcan::{CanSocket, EmbeddedFrame, Socket};
 
 /// Counts the frames on `iface` that are not ofpid's (no kernel filter) until `stop`.
-fn count_frames(iface: &str, stop: Arc<AtomicBool>, n: Arc<AtomicU64>) -> std::thread::JoinHandle<()> {
+fn count_frames(
+    iface: &str,
+    stop: Arc<AtomicBool>,
+    n: Arc<AtomicU64>,
+) -> std::thread::JoinHandle<()> {
     let s = CanSocket::open(iface).unwrap();
-    s.set_read_timeout(std::time::Duration::from_millis(50)).unwrap();
+    s.set_read_timeout(std::time::Duration::from_millis(50))
+        .unwrap();
     std::thread::spawn(move || {
         while !stop.load(Ordering::Relaxed) {
             if let Ok(f) = s.read_frame() {
@@ -33,7 +38,9 @@ fn count_frames(iface: &str, stop: Arc<AtomicBool>, n: Arc<AtomicU64>) -> std::t
     })
 }
 
-const OURS: [u32; 10] = [0x000, 0x080, 0x181, 0x182, 0x201, 0x202, 0x081, 0x082, 0x701, 0x702];
+const OURS: [u32; 10] = [
+    0x000, 0x080, 0x181, 0x182, 0x201, 0x202, 0x081, 0x082, 0x701, 0x702,
+];
 
 #[test]
 fn foreign_frames_at_full_rate_do_not_change_the_trajectory() {
@@ -63,7 +70,10 @@ fn foreign_frames_at_full_rate_do_not_change_the_trajectory() {
             )
         })
         .collect();
-    let (stop, seen) = (Arc::new(AtomicBool::new(false)), Arc::new(AtomicU64::new(0)));
+    let (stop, seen) = (
+        Arc::new(AtomicBool::new(false)),
+        Arc::new(AtomicU64::new(0)),
+    );
     let counter = count_frames(iface, stop.clone(), seen.clone());
     let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
     let run = drive(&setup, iface, true, Some(1.0), &dir);
@@ -77,19 +87,43 @@ fn foreign_frames_at_full_rate_do_not_change_the_trajectory() {
     let foreign = seen.load(Ordering::Relaxed);
     let log = read_log(&run.log);
     eprintln!("{foreign} foreign frames seen by an unfiltered socket (a lower bound), {} frames in the driver's log", log.len());
-    assert!(foreign > log.len() as u64, "the generators did not outnumber the driver's own traffic: {foreign} foreign frames");
+    assert!(
+        foreign > log.len() as u64,
+        "the generators did not outnumber the driver's own traffic: {foreign} foreign frames"
+    );
     // nothing foreign reached the driver
-    assert!(log.iter().all(|(_, _, id, _)| OURS.contains(id)), "foreign frame in the driver's log");
+    assert!(
+        log.iter().all(|(_, _, id, _)| OURS.contains(id)),
+        "foreign frame in the driver's log"
+    );
     // and the trajectory is the simulation's
     let period = setup.controller.sample_period;
-    let (sensor, actuator) = sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
-    let settings = ofpid_plant::SimSettings { duration: 1.0, ..setup.simulation };
-    let simulated = ofpid_plant::simulate(&setup.controller, TwoLinkArm::new(setup.plant).unwrap(), &sensor, &actuator, &settings).unwrap();
+    let (sensor, actuator) =
+        sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
+    let settings = ofpid_plant::SimSettings {
+        duration: 1.0,
+        ..setup.simulation
+    };
+    let simulated = ofpid_plant::simulate(
+        &setup.controller,
+        TwoLinkArm::new(setup.plant).unwrap(),
+        &sensor,
+        &actuator,
+        &settings,
+    )
+    .unwrap();
     let (_, rows) = read_csv(&run.csv);
     assert_eq!(rows.len(), simulated.trace.samples.len());
     for (row, s) in rows.iter().zip(&simulated.trace.samples) {
         for j in 0..2 {
-            assert!((row[1 + j] - s.q_measured[j]).abs() < 1e-12, "t {}: q{} bus {} sim {}", s.t, j + 1, row[1 + j], s.q_measured[j]);
+            assert!(
+                (row[1 + j] - s.q_measured[j]).abs() < 1e-12,
+                "t {}: q{} bus {} sim {}",
+                s.t,
+                j + 1,
+                row[1 + j],
+                s.q_measured[j]
+            );
         }
     }
 }
@@ -102,12 +136,18 @@ fn candump_sees_one_sync_and_one_torque_frame_per_joint_per_cycle() {
     let dir = scratch("candump");
     let capture = dir.join("candump.log");
     let observer = Proc::spawn(
-        Command::new("candump").args(["-L", iface]).stdout(std::fs::File::create(&capture).unwrap()),
+        Command::new("candump")
+            .args(["-L", iface])
+            .stdout(std::fs::File::create(&capture).unwrap()),
     );
     // candump opens its socket asynchronously: wait until it sees a probe frame
     let probe = CanSocket::open(iface).unwrap();
-    let probe_frame = socketcan::CanFrame::new(socketcan::StandardId::new(0x7E4).unwrap(), &[0xAA]).unwrap();
-    while !std::fs::read_to_string(&capture).unwrap().contains("7E4#AA") {
+    let probe_frame =
+        socketcan::CanFrame::new(socketcan::StandardId::new(0x7E4).unwrap(), &[0xAA]).unwrap();
+    while !std::fs::read_to_string(&capture)
+        .unwrap()
+        .contains("7E4#AA")
+    {
         probe.write_frame(&probe_frame).unwrap();
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
@@ -127,9 +167,20 @@ fn candump_sees_one_sync_and_one_torque_frame_per_joint_per_cycle() {
             c.push(*id);
         }
     }
-    let driver_syncs = read_log(&run.log).iter().filter(|(_, _, id, _)| *id == 0x080).count();
-    assert_eq!(cycles.len(), driver_syncs, "candump and the driver disagree on the number of SYNCs");
-    assert_eq!(run.summary.cycles as usize + 1, driver_syncs, "one SYNC per cycle, plus the final one");
+    let driver_syncs = read_log(&run.log)
+        .iter()
+        .filter(|(_, _, id, _)| *id == 0x080)
+        .count();
+    assert_eq!(
+        cycles.len(),
+        driver_syncs,
+        "candump and the driver disagree on the number of SYNCs"
+    );
+    assert_eq!(
+        run.summary.cycles as usize + 1,
+        driver_syncs,
+        "one SYNC per cycle, plus the final one"
+    );
     // every cycle but the final SYNC's carries exactly one RPDO per joint
     for (i, c) in cycles[..cycles.len() - 1].iter().enumerate() {
         for rpdo in [0x201, 0x202] {

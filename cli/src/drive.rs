@@ -43,13 +43,23 @@ pub struct DriveArgs {
 pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
     let path = args.config.display();
     let cfg = Config::load(&args.config)?;
-    let can = cfg.can.as_ref().ok_or_else(|| anyhow!("{path}: [can] section missing: `ofpid drive` needs the drives"))?;
+    let can = cfg
+        .can
+        .as_ref()
+        .ok_or_else(|| anyhow!("{path}: [can] section missing: `ofpid drive` needs the drives"))?;
     let period = cfg.controller.sample_period;
     let joints = can.resolve(2, period).map_err(|e| anyhow!("{path}: {e}"))?;
-    let settings = DriverSettings::new(can, period, args.lockstep, args.duration).map_err(|e| anyhow!("{e}"))?;
-    let regulator = Regulator::new(cfg.controller).map_err(|e| anyhow!("{path}: [controller] {e}"))?;
+    let settings = DriverSettings::new(can, period, args.lockstep, args.duration)
+        .map_err(|e| anyhow!("{e}"))?;
+    let regulator =
+        Regulator::new(cfg.controller).map_err(|e| anyhow!("{path}: [controller] {e}"))?;
     if args.check {
-        println!("{path}: OK: {} drives, SYNC 0x{:03X} every {} s", joints.len(), can.sync_id, period);
+        println!(
+            "{path}: OK: {} drives, SYNC 0x{:03X} every {} s",
+            joints.len(),
+            can.sync_id,
+            period
+        );
         for (j, s) in joints.iter().enumerate() {
             println!(
                 "  joint {}: node {}, RPDO 0x{:03X}, TPDO 0x{:03X}, {:.1} counts/rad, {} N m per mille",
@@ -66,7 +76,8 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
     let Some(iface) = args.iface.clone().or_else(|| can.iface.clone()) else {
         bail!("no CAN interface: give --iface or [can] iface");
     };
-    let stop = ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
+    let stop =
+        ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
     let transport = SocketTransport::open(&iface, &driver::receive_ids(&joints))?;
     let opts = TelemetryOptions {
         iface: iface.clone(),
@@ -77,19 +88,31 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
         restart_on_bus_off: can.restart_on_bus_off,
     };
     let (telemetry, writer) = spawn_writer::<2>(opts, 1 << 16)?;
-    let d = Driver::new(transport, &joints, regulator, settings, telemetry).map_err(|e| anyhow!("{path}: {e}"))?;
+    let d = Driver::new(transport, &joints, regulator, settings, telemetry)
+        .map_err(|e| anyhow!("{path}: {e}"))?;
     let control = driver::spawn(d, can.realtime.clone(), stop)?;
-    let (outcome, _warnings, d) = control.join().map_err(|_| anyhow!("the control thread panicked"))?;
+    let (outcome, _warnings, d) = control
+        .join()
+        .map_err(|_| anyhow!("the control thread panicked"))?;
     drop(d); // closes the telemetry channel
-    let summary = writer.join().map_err(|_| anyhow!("the telemetry thread panicked"))??;
+    let summary = writer
+        .join()
+        .map_err(|_| anyhow!("the telemetry thread panicked"))??;
     eprintln!("{summary}");
     match outcome {
         Outcome::Completed | Outcome::Stopped => Ok(()),
-        Outcome::Watchdog { joint } => bail!("stopped by the watchdog: joint {} feedback missing", joint + 1),
+        Outcome::Watchdog { joint } => bail!(
+            "stopped by the watchdog: joint {} feedback missing",
+            joint + 1
+        ),
         Outcome::Fault { joint } => bail!("stopped: joint {} drive in fault", joint + 1),
-        Outcome::Dropped { joint } => bail!("stopped: joint {} drive left operation enabled", joint + 1),
+        Outcome::Dropped { joint } => {
+            bail!("stopped: joint {} drive left operation enabled", joint + 1)
+        }
         Outcome::HeartbeatLost { joint } => bail!("stopped: joint {} heartbeat lost", joint + 1),
-        Outcome::StartupTimeout { joint } => bail!("joint {} drive did not become operation enabled", joint + 1),
+        Outcome::StartupTimeout { joint } => {
+            bail!("joint {} drive did not become operation enabled", joint + 1)
+        }
         Outcome::Io => bail!("CAN socket error on {iface}"),
     }
 }

@@ -44,14 +44,20 @@ pub struct VirtualDriveArgs {
 pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
     let path = args.config.display();
     let cfg = Config::load(&args.config)?;
-    let can = cfg.can.as_ref().ok_or_else(|| anyhow!("{path}: [can] section missing"))?;
+    let can = cfg
+        .can
+        .as_ref()
+        .ok_or_else(|| anyhow!("{path}: [can] section missing"))?;
     let period = cfg.controller.sample_period;
     let joints = can.resolve(2, period).map_err(|e| anyhow!("{path}: {e}"))?;
     if !(1..=2).contains(&args.fault_joint) {
         bail!("--fault-joint {}: must be 1 or 2", args.fault_joint);
     }
     if !(0.0..=1.0).contains(&args.fault_drop) {
-        bail!("--fault-drop {}: must be a fraction in 0..=1", args.fault_drop);
+        bail!(
+            "--fault-drop {}: must be a fraction in 0..=1",
+            args.fault_drop
+        );
     }
     let plan = FaultPlan {
         joint: args.fault_joint - 1,
@@ -71,15 +77,37 @@ pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow!("{path}: [simulation] {e}"))?;
     let ids = VirtualDrive::<TwoLinkArm, SocketTransport, 2>::receive_ids(&joints, can.sync_id);
     let transport = SocketTransport::open(&iface, &ids)?;
-    let stop = ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
-    let mut vd = VirtualDrive::new(transport, &joints, robot, sensor, period, can.sync_id, args.realtime)?.with_plan(plan);
+    let stop =
+        ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
+    let mut vd = VirtualDrive::new(
+        transport,
+        &joints,
+        robot,
+        sensor,
+        period,
+        can.sync_id,
+        args.realtime,
+    )?
+    .with_plan(plan);
     eprintln!(
         "ofpid virtual-drive: {} drives on {iface} (nodes {}), {} mode; Ctrl-C to stop",
         joints.len(),
-        joints.iter().map(|j| j.node_id.to_string()).collect::<Vec<_>>().join(", "),
-        if args.realtime { "real-time" } else { "lock-step" }
+        joints
+            .iter()
+            .map(|j| j.node_id.to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        if args.realtime {
+            "real-time"
+        } else {
+            "lock-step"
+        }
     );
     vd.run(stop)?;
-    eprintln!("ofpid virtual-drive: stopped after {} SYNCs, running time {:.3} s", vd.syncs(), vd.time().unwrap_or(0.0));
+    eprintln!(
+        "ofpid virtual-drive: stopped after {} SYNCs, running time {:.3} s",
+        vd.syncs(),
+        vd.time().unwrap_or(0.0)
+    );
     Ok(())
 }

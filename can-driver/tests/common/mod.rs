@@ -14,7 +14,9 @@ use ofpid_can::transport::SocketTransport;
 use ofpid_can::virtual_drive::{FaultControl, FaultPlan, VirtualDrive};
 use ofpid_can::{sim, CanConfig};
 use ofpid_core::{Regulator, RegulatorConfig};
-use ofpid_plant::{ActuatorConfig, ArmParams, RobotSim, Sensor, SensorConfig, SimSettings, TwoLinkArm};
+use ofpid_plant::{
+    ActuatorConfig, ArmParams, RobotSim, Sensor, SensorConfig, SimSettings, TwoLinkArm,
+};
 use serde::Deserialize;
 
 /// The sections of the shared config file these tests use.
@@ -33,12 +35,16 @@ pub struct Setup {
 }
 
 pub fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 pub fn example() -> Setup {
     let p = repo().join("examples/arm2-cia402.toml");
-    toml::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    toml::from_str(&std::fs::read_to_string(&p).unwrap())
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 /// A fresh scratch directory for one test.
@@ -70,18 +76,41 @@ impl Virtual {
     pub fn start(setup: &Setup, iface: &str, plan: FaultPlan, realtime: bool) -> Virtual {
         let period = setup.controller.sample_period;
         let joints = setup.can.resolve(2, period).unwrap();
-        let (sensor_cfg, _) = sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
+        let (sensor_cfg, _) =
+            sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
         let arm = TwoLinkArm::new(setup.plant).unwrap();
-        let robot = RobotSim::new(arm, setup.simulation.initial_state()).unwrap().with_substep(setup.simulation.substep).unwrap();
-        let transport = SocketTransport::open(iface, &VirtualDrive::<TwoLinkArm, SocketTransport, 2>::receive_ids(&joints, setup.can.sync_id)).unwrap();
-        let mut vd = VirtualDrive::new(transport, &joints, robot, Sensor::new(sensor_cfg).unwrap(), period, setup.can.sync_id, realtime)
+        let robot = RobotSim::new(arm, setup.simulation.initial_state())
             .unwrap()
-            .with_plan(plan);
+            .with_substep(setup.simulation.substep)
+            .unwrap();
+        let transport = SocketTransport::open(
+            iface,
+            &VirtualDrive::<TwoLinkArm, SocketTransport, 2>::receive_ids(
+                &joints,
+                setup.can.sync_id,
+            ),
+        )
+        .unwrap();
+        let mut vd = VirtualDrive::new(
+            transport,
+            &joints,
+            robot,
+            Sensor::new(sensor_cfg).unwrap(),
+            period,
+            setup.can.sync_id,
+            realtime,
+        )
+        .unwrap()
+        .with_plan(plan);
         let control = vd.control();
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
         let handle = std::thread::spawn(move || vd.run(&s));
-        Virtual { stop, control, handle: Some(handle) }
+        Virtual {
+            stop,
+            control,
+            handle: Some(handle),
+        }
     }
 
     pub fn finish(mut self) {
@@ -126,7 +155,12 @@ pub fn drive(setup: &Setup, iface: &str, lockstep: bool, duration: Option<f64>, 
     let outcome = driver::run(&mut d, &stop);
     drop(d);
     let summary = writer.join().unwrap().unwrap();
-    Run { outcome, summary, csv, log }
+    Run {
+        outcome,
+        summary,
+        csv,
+        log,
+    }
 }
 
 /// Rows of a CSV with a header: (header, rows of f64).
@@ -134,7 +168,9 @@ pub fn read_csv(p: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
     let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
     let mut lines = text.lines();
     let header = lines.next().unwrap().split(',').map(String::from).collect();
-    let rows = lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect()).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect())
+        .collect();
     (header, rows)
 }
 
@@ -146,13 +182,20 @@ pub fn read_log(p: &Path) -> Vec<(f64, String, u32, Vec<u8>)> {
         .filter(|l| !l.trim().is_empty())
         .map(|l| {
             let mut it = l.split_whitespace();
-            let t = it.next().unwrap().trim_matches(|c| c == '(' || c == ')').parse().unwrap();
+            let t = it
+                .next()
+                .unwrap()
+                .trim_matches(|c| c == '(' || c == ')')
+                .parse()
+                .unwrap();
             let iface = it.next().unwrap().to_string();
             let (id, data) = it.next().unwrap().split_once('#').unwrap();
             let bytes = if data.starts_with('R') {
                 vec![]
             } else {
-                (0..data.len() / 2).map(|i| u8::from_str_radix(&data[2 * i..2 * i + 2], 16).unwrap()).collect()
+                (0..data.len() / 2)
+                    .map(|i| u8::from_str_radix(&data[2 * i..2 * i + 2], 16).unwrap())
+                    .collect()
             };
             (t, iface, u32::from_str_radix(id, 16).unwrap(), bytes)
         })
@@ -170,7 +213,9 @@ pub fn ofpid_bin() -> PathBuf {
             return p;
         }
     }
-    panic!("no ofpid binary: set OFPID_BIN or `cargo build -p ofpid-cli` (scripts/test-vcan.sh does)");
+    panic!(
+        "no ofpid binary: set OFPID_BIN or `cargo build -p ofpid-cli` (scripts/test-vcan.sh does)"
+    );
 }
 
 /// A child process that gets SIGTERM (then is waited for) when dropped.
@@ -178,7 +223,10 @@ pub struct Proc(pub std::process::Child);
 
 impl Proc {
     pub fn spawn(cmd: &mut std::process::Command) -> Proc {
-        Proc(cmd.spawn().unwrap_or_else(|e| panic!("cannot start {cmd:?}: {e}")))
+        Proc(
+            cmd.spawn()
+                .unwrap_or_else(|e| panic!("cannot start {cmd:?}: {e}")),
+        )
     }
 
     /// SIGTERM, then the exit status.
