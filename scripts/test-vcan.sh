@@ -7,7 +7,8 @@
 # (scripts/vcan-vm.sh, one guest per test binary, as cargo's target runner).
 # Never skips: without AF_CAN and without a usable guest it fails.
 #
-#   bash scripts/test-vcan.sh [extra cargo test args, e.g. a test name filter]
+#   bash scripts/test-vcan.sh                     # every vcan test binary
+#   bash scripts/test-vcan.sh --test vcan_faults  # cargo test selection instead
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 repo=$PWD
@@ -27,4 +28,5 @@ cargo build --release -p ofpid-cli --quiet
 export OFPID_BIN=$repo/target/release/ofpid
 export CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER="$repo/scripts/vcan-vm.sh --ifaces vcan0,vcan1,vcan2,vcan3 --"
 # one guest per test binary; the tests inside a binary use distinct interfaces
-cargo test --release -p ofpid-can --features vcan_tests --test 'vcan_*' "$@"
+if [ $# -gt 0 ]; then sel=("$@"); else sel=(--test 'vcan_*'); fi
+cargo test --release -p ofpid-can --features vcan_tests "${sel[@]}"

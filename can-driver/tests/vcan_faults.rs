@@ -161,3 +161,73 @@ fn drive_fault_is_reported_and_not_driven() {
         "joint 2 statusword 0x{last_sw:04X}"
     );
 }
+
+/// SIGTERM to `ofpid drive`: zero torque and disabled drives before it exits.
+#[test]
+fn sigterm_disables_the_drives_before_exit() {
+    use socketcan::{CanSocket, EmbeddedFrame, Socket};
+    let iface = "vcan2";
+    require_can(iface);
+    let bin = ofpid_bin();
+    let dir = scratch("sigterm");
+    let config = repo().join("examples/arm2-cia402.toml");
+    let watch = CanSocket::open(iface).unwrap();
+    let vd = Proc::spawn(
+        std::process::Command::new(&bin)
+            .args(["virtual-drive", "--iface", iface, "--config"])
+            .arg(&config),
+    );
+    let log = dir.join("drive.log");
+    let drive = Proc::spawn(
+        std::process::Command::new(&bin)
+            .args(["drive", "--iface", iface, "--lockstep", "--config"])
+            .arg(&config)
+            .arg("--log")
+            .arg(&log),
+    );
+    // wait until the regulator drives joint 2 with a non-zero torque
+    loop {
+        let f = watch.read_frame().unwrap();
+        if matches!(f.id(), socketcan::Id::Standard(id) if id.as_raw() == 0x202)
+            && torque(f.data()) != 0
+        {
+            break;
+        }
+    }
+    let status = drive.terminate();
+    let vd_status = vd.terminate();
+    assert!(status.success(), "ofpid drive after SIGTERM: {status}");
+    assert!(vd_status.success());
+    let iv = intervals(&read_log(&log));
+    for (rpdo, tpdo) in [(0x201, 0x181), (0x202, 0x182)] {
+        let last_cmd = iv
+            .iter()
+            .rev()
+            .flat_map(|f| f.iter())
+            .find(|(id, _)| *id == rpdo)
+            .unwrap();
+        assert_eq!(
+            torque(&last_cmd.1),
+            0,
+            "last RPDO 0x{rpdo:03X} {:02X?}",
+            last_cmd.1
+        );
+        assert_eq!(
+            last_cmd.1[0] & 0x0F,
+            0x00,
+            "last controlword not 'disable voltage': {:02X?}",
+            last_cmd.1
+        );
+        let sw = iv
+            .iter()
+            .rev()
+            .flat_map(|f| f.iter())
+            .find(|(id, _)| *id == tpdo)
+            .map(|(_, d)| u16::from_le_bytes([d[0], d[1]]))
+            .unwrap();
+        assert!(
+            !State::from_statusword(sw).unwrap().is_powered(),
+            "0x{tpdo:03X} statusword 0x{sw:04X} at exit"
+        );
+    }
+}
