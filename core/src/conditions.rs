@@ -589,8 +589,8 @@ pub fn gravity_stats<const N: usize>(
     }
 }
 
-/// Calls `f` with every index vector of `points^N`.
-fn for_each_index<const N: usize>(points: usize, mut f: impl FnMut(&[usize; N])) {
+/// Calls `f` with every index vector of `{0..points}^N` (an odometer; no allocation).
+pub fn for_each_index<const N: usize>(points: usize, mut f: impl FnMut(&[usize; N])) {
     let mut idx = [0usize; N];
     if points == 0 {
         return;
