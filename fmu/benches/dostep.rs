@@ -5,8 +5,9 @@
 //! - `fmi2DoStep (one sample)`: one `fmi2DoStep(t, T)` through the importer;
 //! - `fmi2SetReal q + fmi2GetReal tau + fmi2DoStep`: what a master does per sample.
 
+#![allow(missing_docs)]
+
 #[path = "../tests/common/mod.rs"]
-#[allow(dead_code)]
 mod common;
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
