@@ -402,7 +402,17 @@ fn write_all<const N: usize>(
     let mut s = Summary::default();
     let (mut jitter, mut latency) = (Vec::new(), Vec::new());
     let mut line = String::new();
-    for r in rx.iter() {
+    // The writer polls instead of blocking in recv: a blocked receiver would make every
+    // try_send in the loop wake it (a futex call and, on one CPU, a context switch).
+    loop {
+        let r = match rx.try_recv() {
+            Ok(r) => r,
+            Err(crossbeam_channel::TryRecvError::Empty) => {
+                std::thread::sleep(std::time::Duration::from_millis(5));
+                continue;
+            }
+            Err(crossbeam_channel::TryRecvError::Disconnected) => break,
+        };
         match r {
             Record::Frame { wall_ns, frame, .. } => {
                 s.frames += 1;

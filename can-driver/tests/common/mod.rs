@@ -150,9 +150,13 @@ pub fn drive(setup: &Setup, iface: &str, lockstep: bool, duration: Option<f64>, 
     };
     let (tx, writer) = spawn_writer::<2>(opts, 1 << 16).unwrap();
     let reg = Regulator::new(setup.controller).unwrap();
-    let mut d = Driver::new(transport, &joints, reg, settings, tx).unwrap();
-    let stop = AtomicBool::new(false);
-    let outcome = driver::run(&mut d, &stop);
+    let d = Driver::new(transport, &joints, reg, settings, tx).unwrap();
+    // on its own thread with the config's real-time settings, as `ofpid drive` runs it
+    let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+    let (outcome, _, d) = driver::spawn(d, setup.can.realtime.clone(), stop)
+        .unwrap()
+        .join()
+        .unwrap();
     drop(d);
     let summary = writer.join().unwrap().unwrap();
     Run {
