@@ -1,0 +1,105 @@
+//! `ofpid drive --check` and the `[can]` section, without a bus.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn ofpid() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ofpid"))
+}
+
+fn example() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/arm2-cia402.toml")
+}
+
+fn with(name: &str, text: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ofpid-drive-check-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn check_accepts_the_example_and_prints_the_bus() {
+    let out = ofpid()
+        .args(["drive", "--check", "--config"])
+        .arg(example())
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        text.contains("joint 1: node 1, RPDO 0x201, TPDO 0x181"),
+        "{text}"
+    );
+    assert!(
+        text.contains("joint 2: node 2, RPDO 0x202, TPDO 0x182"),
+        "{text}"
+    );
+}
+
+#[test]
+fn bad_can_config_names_the_field() {
+    let base = std::fs::read_to_string(example()).unwrap();
+    let cases = [
+        (
+            base.replacen("counts_per_rev = 131072", "counts_per_rev = 0", 1),
+            "can.joints[0].counts_per_rev",
+        ),
+        (base.replace("node_id = 2", "node_id = 1"), "can.joints[1]"),
+        (
+            base.replace("feedback_deadline = 0.6", "feedback_deadline = 2.0"),
+            "can.feedback_deadline",
+        ),
+        (
+            base.replace(
+                "tpdo_mapping = [0x60410010, 0x60640020]",
+                "tpdo_mapping = [0x60410010]",
+            ),
+            "can.joints[0].tpdo_mapping",
+        ),
+        (
+            base.replace("[sensor]\n", "[sensor]\ncounts_per_rev = 4096.0\n"),
+            "sensor.counts_per_rev",
+        ),
+        (
+            base.replace(
+                "rated_torque = 2.0\n# CiA",
+                "rated_torque = 2.0\nbogus = 1\n# CiA",
+            ),
+            "bogus",
+        ),
+    ];
+    for (i, (text, field)) in cases.iter().enumerate() {
+        assert_ne!(text, &base, "case {i} did not change the example");
+        let p = with(&format!("bad{i}.toml"), text);
+        for cmd in [
+            &["drive", "--check", "--config"][..],
+            &["simulate", "--out-dir", "/tmp/ofpid-unused", "--config"][..],
+        ] {
+            let out = ofpid().args(cmd).arg(&p).output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(!out.status.success(), "case {i}: {cmd:?} accepted it");
+            assert!(
+                err.contains(field) && err.contains(&*p.to_string_lossy()),
+                "case {i}: want {field} and the file in: {err}"
+            );
+        }
+    }
+}
+
+#[test]
+fn drive_without_can_section_says_so() {
+    let p = with("nocan.toml", "");
+    let out = ofpid()
+        .args(["drive", "--check", "--config"])
+        .arg(&p)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("[can] section missing"));
+}
