@@ -45,7 +45,8 @@ pub struct Config {
 impl Config {
     /// Reads, parses and validates a configuration file.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read", path.display()))?;
         Self::parse(&text).map_err(|e| anyhow!("{}: {e}", path.display()))
     }
 
@@ -56,9 +57,13 @@ impl Config {
         // A [can] bus quantises positions to encoder counts and torques to per mille of rated
         // torque, with one sample of delay: simulate exactly that.
         if let Some(can) = &cfg.can {
-            let (sensor, actuator) =
-                ofpid_can::sim::bus_models(can, cfg.controller.sample_period, &cfg.sensor, &cfg.actuator)
-                    .map_err(|e| e.to_string())?;
+            let (sensor, actuator) = ofpid_can::sim::bus_models(
+                can,
+                cfg.controller.sample_period,
+                &cfg.sensor,
+                &cfg.actuator,
+            )
+            .map_err(|e| e.to_string())?;
             (cfg.sensor, cfg.actuator) = (sensor, actuator);
         }
         Ok(cfg)
@@ -66,11 +71,17 @@ impl Config {
 
     /// Checks every section; the error names section and field.
     pub fn validate(&self) -> Result<(), SimError> {
-        self.controller.validate().map_err(SimError::config("controller"))?;
+        self.controller
+            .validate()
+            .map_err(SimError::config("controller"))?;
         self.plant.validate().map_err(SimError::config("plant"))?;
         self.sensor.validate().map_err(SimError::config("sensor"))?;
-        self.actuator.validate().map_err(SimError::config("actuator"))?;
-        self.simulation.validate().map_err(SimError::config("simulation"))
+        self.actuator
+            .validate()
+            .map_err(SimError::config("actuator"))?;
+        self.simulation
+            .validate()
+            .map_err(SimError::config("simulation"))
     }
 
     /// The configuration as TOML text (it parses back to the same value).
@@ -82,18 +93,25 @@ impl Config {
 /// A TOML/serde error as `[section] field: reason (line L)`, found from the error's span.
 fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
     let reason = e.message().trim();
-    let Some(span) = e.span() else { return reason.to_string() };
+    let Some(span) = e.span() else {
+        return reason.to_string();
+    };
     let line_no = text[..span.start.min(text.len())].matches('\n').count() + 1;
     let section = text[..span.start.min(text.len())]
         .lines()
         .rev()
         .find_map(|l| {
             let l = l.trim();
-            l.strip_prefix('[').and_then(|l| l.strip_suffix(']')).map(str::trim)
+            l.strip_prefix('[')
+                .and_then(|l| l.strip_suffix(']'))
+                .map(str::trim)
         })
         .unwrap_or("top level");
     let line = text.lines().nth(line_no - 1).unwrap_or("").trim();
-    let key = line.split_once('=').map(|(k, _)| k.trim()).filter(|k| !k.is_empty() && !k.starts_with('['));
+    let key = line
+        .split_once('=')
+        .map(|(k, _)| k.trim())
+        .filter(|k| !k.is_empty() && !k.starts_with('['));
     match key {
         Some(k) if !reason.contains(&format!("`{k}`")) => {
             format!("[{section}] {k}: {reason} (line {line_no})")
@@ -115,7 +133,13 @@ mod tests {
 
     #[test]
     fn round_trip() {
-        let c = Config { sensor: SensorConfig { noise: 0.01, ..Default::default() }, ..Config::parse("").unwrap() };
+        let c = Config {
+            sensor: SensorConfig {
+                noise: 0.01,
+                ..Default::default()
+            },
+            ..Config::parse("").unwrap()
+        };
         assert_eq!(Config::parse(&c.to_toml()).unwrap(), c);
     }
 
@@ -123,17 +147,48 @@ mod tests {
     fn errors_name_section_field_and_reason() {
         let base = Config::parse("").unwrap().to_toml();
         let cases = [
-            (base.replace("theta3 = 0.102", "theta3 = \"heavy\""), "[plant] theta3", "invalid type"),
-            (base.replace("theta3 = 0.102", "theta3 = -0.102"), "[plant] theta3", "must be finite and > 0"),
-            (base.replace("theta3 = 0.102", "theta33 = 0.102"), "theta33", "unknown field"),
-            (base.replace("lambda = 1.0", "lambda = 0.0"), "[controller] lambda", "> 0"),
-            (base.replace("kd = [20.0, 15.0]", "kd = [20.0]"), "[controller] kd", ""),
-            (base.replace("duration = 10.0", "duration = -1.0"), "[simulation] duration", "> 0"),
-            (format!("{base}\n[sensors]\nnoise = 1.0\n"), "sensors", "unknown field"),
+            (
+                base.replace("theta3 = 0.102", "theta3 = \"heavy\""),
+                "[plant] theta3",
+                "invalid type",
+            ),
+            (
+                base.replace("theta3 = 0.102", "theta3 = -0.102"),
+                "[plant] theta3",
+                "must be finite and > 0",
+            ),
+            (
+                base.replace("theta3 = 0.102", "theta33 = 0.102"),
+                "theta33",
+                "unknown field",
+            ),
+            (
+                base.replace("lambda = 1.0", "lambda = 0.0"),
+                "[controller] lambda",
+                "> 0",
+            ),
+            (
+                base.replace("kd = [20.0, 15.0]", "kd = [20.0]"),
+                "[controller] kd",
+                "",
+            ),
+            (
+                base.replace("duration = 10.0", "duration = -1.0"),
+                "[simulation] duration",
+                "> 0",
+            ),
+            (
+                format!("{base}\n[sensors]\nnoise = 1.0\n"),
+                "sensors",
+                "unknown field",
+            ),
         ];
         for (text, field, reason) in cases {
             let e = Config::parse(&text).unwrap_err();
-            assert!(e.contains(field) && e.contains(reason), "want {field:?} / {reason:?} in: {e}");
+            assert!(
+                e.contains(field) && e.contains(reason),
+                "want {field:?} / {reason:?} in: {e}"
+            );
         }
     }
 }

@@ -40,14 +40,21 @@ pub fn saturation(path: &Path, alpha: f64, beta: f64, delta: f64) -> anyhow::Res
     let title = format!("Saturated function, beta = {beta}, delta = {delta}");
     let root = root.titled(&title, (FONT, 24)).map_err(err(path))?;
     let panels = root.split_evenly((1, 2));
-    let sats: Vec<(f64, Saturation)> =
-        alphas.iter().map(|&a| Saturation::new(a, beta, delta).map(|s| (a, s))).collect::<Result<_, _>>()?;
+    let sats: Vec<(f64, Saturation)> = alphas
+        .iter()
+        .map(|&a| Saturation::new(a, beta, delta).map(|s| (a, s)))
+        .collect::<Result<_, _>>()?;
     let xs: Vec<f64> = (0..=800).map(|i| -2.0 + 4.0 * i as f64 / 800.0).collect();
-    let curves: [(&str, &str, fn(&Saturation, f64) -> f64); 2] =
-        [("(a) potential S(x)", "S(x)", |s, x| s.potential(x)), ("(b) derivative s(x)", "s(x)", |s, x| s.s(x))];
+    type Curve = fn(&Saturation, f64) -> f64;
+    let curves: [(&str, &str, Curve); 2] = [
+        ("(a) potential S(x)", "S(x)", |s, x| s.potential(x)),
+        ("(b) derivative s(x)", "s(x)", |s, x| s.s(x)),
+    ];
     for (area, (caption, ylabel, f)) in panels.iter().zip(curves) {
-        let series: Vec<(f64, Vec<(f64, f64)>)> =
-            sats.iter().map(|(a, s)| (*a, xs.iter().map(|&x| (x, f(s, x))).collect())).collect();
+        let series: Vec<(f64, Vec<(f64, f64)>)> = sats
+            .iter()
+            .map(|(a, s)| (*a, xs.iter().map(|&x| (x, f(s, x))).collect()))
+            .collect();
         let (lo, hi) = bounds(series.iter().flat_map(|(_, pts)| pts.iter().map(|p| p.1)));
         let mut chart = ChartBuilder::on(area)
             .caption(caption, (FONT, 20))
@@ -69,11 +76,19 @@ pub fn saturation(path: &Path, alpha: f64, beta: f64, delta: f64) -> anyhow::Res
             let colour = if k < 2 { BLACK } else { JOINT_COLOURS[0] };
             let style = colour.stroke_width(2);
             let anno = if dashed {
-                chart.draw_series(DashedLineSeries::new(pts, 8, 6, style)).map_err(err(path))?
+                chart
+                    .draw_series(DashedLineSeries::new(pts, 8, 6, style))
+                    .map_err(err(path))?
             } else {
-                chart.draw_series(LineSeries::new(pts, style)).map_err(err(path))?
+                chart
+                    .draw_series(LineSeries::new(pts, style))
+                    .map_err(err(path))?
             };
-            let label = if k < 2 { format!("alpha = {a}") } else { format!("alpha = {a} (controller)") };
+            let label = if k < 2 {
+                format!("alpha = {a}")
+            } else {
+                format!("alpha = {a} (controller)")
+            };
             // Legend sample: two segments, touching for solid lines, apart for dashed ones.
             let gap = if dashed { 6 } else { 0 };
             anno.label(label).legend(move |(x, y)| {
@@ -102,16 +117,46 @@ pub fn run(path: &Path, title: &str, trace: &Trace<2>, span: f64) -> anyhow::Res
     let root = BitMapBackend::new(path, (1000, 1250)).into_drawing_area();
     root.fill(&WHITE).map_err(err(path))?;
     let root = root.titled(title, (FONT, 24)).map_err(err(path))?;
-    let samples: Vec<_> = trace.samples.iter().take_while(|s| s.t <= span + 1e-12).collect();
+    let samples: Vec<_> = trace
+        .samples
+        .iter()
+        .take_while(|s| s.t <= span + 1e-12)
+        .collect();
     let t_end = samples.last().map_or(span, |s| s.t).max(1e-3);
     let (top, rest) = root.split_vertically(400);
     let (middle, bottom) = rest.split_vertically(400);
-    let errors: [Vec<(f64, f64)>; 2] = [0, 1].map(|j| samples.iter().map(|s| (s.t, s.error()[j])).collect());
-    let torques: [Vec<(f64, f64)>; 2] = [0, 1].map(|j| samples.iter().map(|s| (s.t, s.tau[j])).collect());
-    panel(&top, path, "Position errors", "Position error [rad]", t_end, None, &errors)?;
+    let errors: [Vec<(f64, f64)>; 2] =
+        [0, 1].map(|j| samples.iter().map(|s| (s.t, s.error()[j])).collect());
+    let torques: [Vec<(f64, f64)>; 2] =
+        [0, 1].map(|j| samples.iter().map(|s| (s.t, s.tau[j])).collect());
+    panel(
+        &top,
+        path,
+        "Position errors",
+        "Position error [rad]",
+        t_end,
+        None,
+        &errors,
+    )?;
     let zoom = Some((-0.02, 0.02));
-    panel(&middle, path, "Position errors, zoomed", "Position error [rad]", t_end, zoom, &errors)?;
-    panel(&bottom, path, "Input torques", "Input torque [N m]", t_end, None, &torques)?;
+    panel(
+        &middle,
+        path,
+        "Position errors, zoomed",
+        "Position error [rad]",
+        t_end,
+        zoom,
+        &errors,
+    )?;
+    panel(
+        &bottom,
+        path,
+        "Input torques",
+        "Input torque [N m]",
+        t_end,
+        None,
+        &torques,
+    )?;
     root.present().map_err(err(path))?;
     Ok(())
 }
@@ -125,7 +170,8 @@ fn panel(
     y_range: Option<(f64, f64)>,
     series: &[Vec<(f64, f64)>; 2],
 ) -> anyhow::Result<()> {
-    let (lo, hi) = y_range.unwrap_or_else(|| bounds(series.iter().flat_map(|s| s.iter().map(|p| p.1))));
+    let (lo, hi) =
+        y_range.unwrap_or_else(|| bounds(series.iter().flat_map(|s| s.iter().map(|p| p.1))));
     let mut chart = ChartBuilder::on(area)
         .caption(caption, (FONT, 20))
         .margin(15)
@@ -157,7 +203,9 @@ fn panel(
         }
         runs.retain(|r| !r.is_empty());
         for (k, run) in runs.into_iter().enumerate() {
-            let anno = chart.draw_series(LineSeries::new(run, style)).map_err(err(path))?;
+            let anno = chart
+                .draw_series(LineSeries::new(run, style))
+                .map_err(err(path))?;
             if k == 0 {
                 anno.label(format!("Link {}", j + 1))
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
@@ -179,12 +227,20 @@ fn panel(
 fn tick(v: &f64) -> String {
     let s = format!("{v:.4}");
     let s = s.trim_end_matches('0').trim_end_matches('.');
-    if s == "-0" { "0".to_string() } else { s.to_string() }
+    if s == "-0" {
+        "0".to_string()
+    } else {
+        s.to_string()
+    }
 }
 
 /// Axis range covering all values with a 5 % margin (never empty).
 fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
+            (l.min(v), h.max(v))
+        });
     if !lo.is_finite() {
         return (-1.0, 1.0);
     }

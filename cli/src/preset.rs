@@ -26,7 +26,10 @@ impl Preset {
         Config {
             controller,
             plant: ArmParams::paper(),
-            sensor: SensorConfig { noise: 0.01, ..Default::default() },
+            sensor: SensorConfig {
+                noise: 0.01,
+                ..Default::default()
+            },
             actuator: Default::default(),
             simulation: Default::default(),
             can: None,
@@ -44,7 +47,11 @@ pub struct PresetArgs {
 
 /// Prints the preset's TOML on stdout.
 pub fn run(args: &PresetArgs) -> anyhow::Result<()> {
-    let name = args.name.to_possible_value().map(|v| v.get_name().to_string()).unwrap_or_default();
+    let name = args
+        .name
+        .to_possible_value()
+        .map(|v| v.get_name().to_string())
+        .unwrap_or_default();
     println!("# ofpid preset {name}: edit and pass with `ofpid simulate --config FILE.toml`.");
     println!("# `ofpid simulate` runs a noise-free case and, if [sensor] noise > 0, a noisy one.");
     println!("{}", args.name.config().to_toml().trim_end());

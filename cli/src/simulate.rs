@@ -66,24 +66,64 @@ struct Case {
 pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let cfg = configure(args)?;
     let cases = match args.noise {
-        Some(noise) => vec![Case { name: if noise > 0.0 { "noisy" } else { "noise-free" }, noise }],
+        Some(noise) => vec![Case {
+            name: if noise > 0.0 { "noisy" } else { "noise-free" },
+            noise,
+        }],
         None if cfg.sensor.noise > 0.0 => {
-            vec![Case { name: "noise-free", noise: 0.0 }, Case { name: "noisy", noise: cfg.sensor.noise }]
+            vec![
+                Case {
+                    name: "noise-free",
+                    noise: 0.0,
+                },
+                Case {
+                    name: "noisy",
+                    noise: cfg.sensor.noise,
+                },
+            ]
         }
-        None => vec![Case { name: "noise-free", noise: 0.0 }],
+        None => vec![Case {
+            name: "noise-free",
+            noise: 0.0,
+        }],
     };
     let arm = TwoLinkArm::new(cfg.plant).map_err(|e| anyhow::anyhow!("[plant] {e}"))?;
-    std::fs::create_dir_all(&args.out_dir).with_context(|| format!("{}: cannot create", args.out_dir.display()))?;
+    std::fs::create_dir_all(&args.out_dir)
+        .with_context(|| format!("{}: cannot create", args.out_dir.display()))?;
     let several = cases.len() > 1;
     let mut results = Vec::new();
     for case in &cases {
-        let sensor = SensorConfig { noise: case.noise, ..cfg.sensor };
-        let res = simulate(&cfg.controller, arm, &sensor, &cfg.actuator, &cfg.simulation)
-            .with_context(|| format!("case {}", case.name))?;
-        let csv = output_path(args.csv.as_deref(), &args.out_dir, case.name, "csv", several);
-        let file = File::create(&csv).with_context(|| format!("{}: cannot create", csv.display()))?;
-        res.trace.write_csv(BufWriter::new(file)).with_context(|| format!("{}: cannot write", csv.display()))?;
-        let png = output_path(args.plot.as_deref(), &args.out_dir, case.name, "png", several);
+        let sensor = SensorConfig {
+            noise: case.noise,
+            ..cfg.sensor
+        };
+        let res = simulate(
+            &cfg.controller,
+            arm,
+            &sensor,
+            &cfg.actuator,
+            &cfg.simulation,
+        )
+        .with_context(|| format!("case {}", case.name))?;
+        let csv = output_path(
+            args.csv.as_deref(),
+            &args.out_dir,
+            case.name,
+            "csv",
+            several,
+        );
+        let file =
+            File::create(&csv).with_context(|| format!("{}: cannot create", csv.display()))?;
+        res.trace
+            .write_csv(BufWriter::new(file))
+            .with_context(|| format!("{}: cannot write", csv.display()))?;
+        let png = output_path(
+            args.plot.as_deref(),
+            &args.out_dir,
+            case.name,
+            "png",
+            several,
+        );
         let title = format!("{} (noise amplitude {} rad)", case.name, case.noise);
         plot::run(&png, &title, &res.trace, args.plot_span)?;
         results.push((case, res, csv, png));
@@ -138,13 +178,25 @@ fn configure(args: &SimulateArgs) -> anyhow::Result<Config> {
 
 /// `given` (with `-<case>` before the extension if there are several cases), or
 /// `out_dir/<case>.<ext>`.
-fn output_path(given: Option<&Path>, out_dir: &Path, case: &str, ext: &str, several: bool) -> PathBuf {
+fn output_path(
+    given: Option<&Path>,
+    out_dir: &Path,
+    case: &str,
+    ext: &str,
+    several: bool,
+) -> PathBuf {
     match given {
         None => out_dir.join(format!("{case}.{ext}")),
         Some(p) if !several => p.to_path_buf(),
         Some(p) => {
-            let stem = p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            let ext = p.extension().map(|e| e.to_string_lossy().into_owned()).unwrap_or_else(|| ext.to_string());
+            let stem = p
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            let ext = p
+                .extension()
+                .map(|e| e.to_string_lossy().into_owned())
+                .unwrap_or_else(|| ext.to_string());
             p.with_file_name(format!("{stem}-{case}.{ext}"))
         }
     }
@@ -153,7 +205,14 @@ fn output_path(given: Option<&Path>, out_dir: &Path, case: &str, ext: &str, seve
 fn print_table<'a>(rows: impl Iterator<Item = (&'a str, &'a SimResult<2>)>) {
     println!(
         "{:<11} {:>5} {:>14} {:>15} {:>14} {:>15} {:>17} {:>12}",
-        "case", "joint", "peak|tau| N m", "overshoot rad", "t_s(0.01) s", "t_s(0.001) s", "final error rad", "IAE rad s"
+        "case",
+        "joint",
+        "peak|tau| N m",
+        "overshoot rad",
+        "t_s(0.01) s",
+        "t_s(0.001) s",
+        "final error rad",
+        "IAE rad s"
     );
     for (name, res) in rows {
         let m: &Metrics<2> = &res.metrics;
@@ -229,8 +288,17 @@ mod tests {
     #[test]
     fn output_paths() {
         let out = Path::new("out");
-        assert_eq!(output_path(None, out, "noisy", "csv", true), Path::new("out/noisy.csv"));
-        assert_eq!(output_path(Some(Path::new("a/r.csv")), out, "noisy", "csv", false), Path::new("a/r.csv"));
-        assert_eq!(output_path(Some(Path::new("a/r.csv")), out, "noisy", "csv", true), Path::new("a/r-noisy.csv"));
+        assert_eq!(
+            output_path(None, out, "noisy", "csv", true),
+            Path::new("out/noisy.csv")
+        );
+        assert_eq!(
+            output_path(Some(Path::new("a/r.csv")), out, "noisy", "csv", false),
+            Path::new("a/r.csv")
+        );
+        assert_eq!(
+            output_path(Some(Path::new("a/r.csv")), out, "noisy", "csv", true),
+            Path::new("a/r-noisy.csv")
+        );
     }
 }

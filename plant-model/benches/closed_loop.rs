@@ -4,14 +4,27 @@
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use ofpid_core::RegulatorConfig;
-use ofpid_plant::{ArmParams, ActuatorConfig, ClosedLoop, SensorConfig, SimSettings, TwoLinkArm};
+use ofpid_plant::{ActuatorConfig, ArmParams, ClosedLoop, SensorConfig, SimSettings, TwoLinkArm};
 use std::hint::black_box;
 
 fn paper_loop(coulomb: bool, noise: f64) -> ClosedLoop<TwoLinkArm, 2> {
-    let arm = TwoLinkArm::new(ArmParams { coulomb, ..ArmParams::paper() }).unwrap();
-    let sensor = SensorConfig { noise, ..Default::default() };
-    ClosedLoop::from_config(&RegulatorConfig::paper(), arm, &sensor, &ActuatorConfig::default(), &SimSettings::default())
-        .unwrap()
+    let arm = TwoLinkArm::new(ArmParams {
+        coulomb,
+        ..ArmParams::paper()
+    })
+    .unwrap();
+    let sensor = SensorConfig {
+        noise,
+        ..Default::default()
+    };
+    ClosedLoop::from_config(
+        &RegulatorConfig::paper(),
+        arm,
+        &sensor,
+        &ActuatorConfig::default(),
+        &SimSettings::default(),
+    )
+    .unwrap()
 }
 
 fn run_10s(cl: &mut ClosedLoop<TwoLinkArm, 2>) -> f64 {
@@ -25,9 +38,17 @@ fn run_10s(cl: &mut ClosedLoop<TwoLinkArm, 2>) -> f64 {
 fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("closed_loop_10s");
     g.sample_size(10);
-    for (name, coulomb, noise) in [("no_friction", false, 0.0), ("coulomb", true, 0.0), ("coulomb_noise", true, 0.01)] {
+    for (name, coulomb, noise) in [
+        ("no_friction", false, 0.0),
+        ("coulomb", true, 0.0),
+        ("coulomb_noise", true, 0.01),
+    ] {
         g.bench_function(name, |b| {
-            b.iter_batched(|| paper_loop(coulomb, noise), |mut cl| black_box(run_10s(&mut cl)), BatchSize::LargeInput)
+            b.iter_batched(
+                || paper_loop(coulomb, noise),
+                |mut cl| black_box(run_10s(&mut cl)),
+                BatchSize::LargeInput,
+            )
         });
     }
     g.finish();

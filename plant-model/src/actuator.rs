@@ -54,12 +54,20 @@ impl<const N: usize> Actuator<N> {
     /// An actuator with validated settings and an empty (zero-torque) delay line.
     pub fn new(cfg: ActuatorConfig<N>) -> Result<Self, ConfigError> {
         cfg.validate()?;
-        Ok(Self { cfg, line: vec![Vector::zeros(); cfg.delay_samples as usize], head: 0 })
+        Ok(Self {
+            cfg,
+            line: vec![Vector::zeros(); cfg.delay_samples as usize],
+            head: 0,
+        })
     }
 
     /// An ideal actuator: no limit, no quantisation, no delay.
     pub fn ideal() -> Self {
-        Self { cfg: ActuatorConfig::default(), line: Vec::new(), head: 0 }
+        Self {
+            cfg: ActuatorConfig::default(),
+            line: Vec::new(),
+            head: 0,
+        }
     }
 
     /// The settings in use.
@@ -122,21 +130,31 @@ mod tests {
 
     #[test]
     fn validation_names_field_and_joint() {
-        let e = ActuatorConfig::<2> { torque_limit: Some(V2::new(1.0, 0.0)), ..Default::default() }
-            .validate()
-            .unwrap_err();
+        let e = ActuatorConfig::<2> {
+            torque_limit: Some(V2::new(1.0, 0.0)),
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err();
         assert_eq!((e.field, e.joint), ("torque_limit", Some(1)));
-        let e = ActuatorConfig::<2> { torque_step: Some(V2::new(-1.0, 0.0)), ..Default::default() }
-            .validate()
-            .unwrap_err();
+        let e = ActuatorConfig::<2> {
+            torque_step: Some(V2::new(-1.0, 0.0)),
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err();
         assert_eq!((e.field, e.joint), ("torque_step", Some(0)));
     }
 
     #[test]
     fn toml_shape() {
-        let cfg: ActuatorConfig<2> = toml::from_str("torque_step = [0.1, 0.01]\ndelay_samples = 1").unwrap();
+        let cfg: ActuatorConfig<2> =
+            toml::from_str("torque_step = [0.1, 0.01]\ndelay_samples = 1").unwrap();
         assert_eq!(cfg.torque_step, Some(V2::new(0.1, 0.01)));
         assert_eq!(cfg.delay_samples, 1);
-        assert!(toml::from_str::<ActuatorConfig<2>>("delay = 1").unwrap_err().to_string().contains("delay"));
+        assert!(toml::from_str::<ActuatorConfig<2>>("delay = 1")
+            .unwrap_err()
+            .to_string()
+            .contains("delay"));
     }
 }

@@ -121,7 +121,9 @@ impl TwoLinkArm {
 
     /// The arm of Table I, with Coulomb friction.
     pub fn paper() -> Self {
-        Self { p: ArmParams::paper() }
+        Self {
+            p: ArmParams::paper(),
+        }
     }
 
     /// The parameters in use.
@@ -180,7 +182,10 @@ mod tests {
     #[test]
     fn table_one_defaults() {
         let p = ArmParams::default();
-        assert_eq!((p.theta8_positive, p.theta8_negative, p.theta9), (7.170, 8.049, 1.734));
+        assert_eq!(
+            (p.theta8_positive, p.theta8_negative, p.theta9),
+            (7.170, 8.049, 1.734)
+        );
         assert!(p.coulomb);
         p.validate().unwrap();
     }
@@ -218,7 +223,8 @@ mod tests {
         assert!((arm.coriolis_matrix(&q, &dq) * dq - want).norm() < 1e-14);
         assert!((arm.coriolis_torque(&q, &dq) - want).norm() < 1e-14);
         // M' - 2C skew-symmetric, with M' = dM/dq2 * q2'.
-        let m_dot = Matrix::<2>::new(-2.0 * p.theta2 * s2, -p.theta2 * s2, -p.theta2 * s2, 0.0) * dq[1];
+        let m_dot =
+            Matrix::<2>::new(-2.0 * p.theta2 * s2, -p.theta2 * s2, -p.theta2 * s2, 0.0) * dq[1];
         let n = m_dot - 2.0 * arm.coriolis_matrix(&q, &dq);
         assert!((n + n.transpose()).norm() < 1e-14);
     }
@@ -245,14 +251,26 @@ mod tests {
         assert_eq!(c.positive, Vector::<2>::new(7.170, 1.734));
         assert_eq!(c.negative, Vector::<2>::new(8.049, 1.734));
         p.coulomb = false;
-        assert_eq!(TwoLinkArm::new(p).unwrap().coulomb_friction(), Coulomb::zero());
+        assert_eq!(
+            TwoLinkArm::new(p).unwrap().coulomb_friction(),
+            Coulomb::zero()
+        );
     }
 
     #[test]
     fn toml_partial_section_keeps_table_one() {
         let p: ArmParams = toml::from_str("theta6 = 3.0\ncoulomb = false").unwrap();
-        assert_eq!(p, ArmParams { theta6: 3.0, coulomb: false, ..ArmParams::paper() });
-        let e = toml::from_str::<ArmParams>("theta10 = 1.0").unwrap_err().to_string();
+        assert_eq!(
+            p,
+            ArmParams {
+                theta6: 3.0,
+                coulomb: false,
+                ..ArmParams::paper()
+            }
+        );
+        let e = toml::from_str::<ArmParams>("theta10 = 1.0")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("theta10"), "{e}");
     }
 }

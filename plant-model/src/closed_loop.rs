@@ -49,7 +49,12 @@ fn default_substep() -> f64 {
 
 impl<const N: usize> Default for SimSettings<N> {
     fn default() -> Self {
-        Self { duration: 10.0, initial_q: Vector::zeros(), initial_dq: Vector::zeros(), substep: DEFAULT_SUBSTEP }
+        Self {
+            duration: 10.0,
+            initial_q: Vector::zeros(),
+            initial_dq: Vector::zeros(),
+            substep: DEFAULT_SUBSTEP,
+        }
     }
 }
 
@@ -64,7 +69,10 @@ impl<const N: usize> SimSettings<N> {
 
     /// The initial plant state.
     pub fn initial_state(&self) -> PlantState<N> {
-        PlantState { q: self.initial_q, dq: self.initial_dq }
+        PlantState {
+            q: self.initial_q,
+            dq: self.initial_dq,
+        }
     }
 }
 
@@ -154,8 +162,19 @@ pub struct ClosedLoop<P, const N: usize> {
 
 impl<P: Plant<N>, const N: usize> ClosedLoop<P, N> {
     /// Wires the given parts; the loop's time starts at 0.
-    pub fn new(regulator: Regulator<N>, robot: RobotSim<P, N>, sensor: Sensor<N>, actuator: Actuator<N>) -> Self {
-        Self { regulator, robot, sensor, actuator, k: 0 }
+    pub fn new(
+        regulator: Regulator<N>,
+        robot: RobotSim<P, N>,
+        sensor: Sensor<N>,
+        actuator: Actuator<N>,
+    ) -> Self {
+        Self {
+            regulator,
+            robot,
+            sensor,
+            actuator,
+            k: 0,
+        }
     }
 
     /// Builds and validates every part from its settings; errors name section and field.
@@ -169,8 +188,11 @@ impl<P: Plant<N>, const N: usize> ClosedLoop<P, N> {
         let regulator = Regulator::new(*controller).map_err(SimError::config("controller"))?;
         let sensor = Sensor::new(*sensor).map_err(SimError::config("sensor"))?;
         let actuator = Actuator::new(*actuator).map_err(SimError::config("actuator"))?;
-        settings.validate().map_err(SimError::config("simulation"))?;
-        let robot = RobotSim::new(plant, settings.initial_state())?.with_substep(settings.substep)?;
+        settings
+            .validate()
+            .map_err(SimError::config("simulation"))?;
+        let robot =
+            RobotSim::new(plant, settings.initial_state())?.with_substep(settings.substep)?;
         Ok(Self::new(regulator, robot, sensor, actuator))
     }
 
@@ -220,12 +242,22 @@ impl<P: Plant<N>, const N: usize> ClosedLoop<P, N> {
         let t = self.time();
         self.robot.advance(&tau_applied, self.period())?;
         self.k += 1;
-        Ok(Sample { t, q: x.q, q_measured, dq: x.dq, setpoint, tau, tau_applied })
+        Ok(Sample {
+            t,
+            q: x.q,
+            q_measured,
+            dq: x.dq,
+            setpoint,
+            tau,
+            tau_applied,
+        })
     }
 
     /// Runs `samples` samples and collects them.
     pub fn run(&mut self, samples: usize) -> Result<Trace<N>, SimError> {
-        let mut trace = Trace { samples: Vec::with_capacity(samples) };
+        let mut trace = Trace {
+            samples: Vec::with_capacity(samples),
+        };
         for _ in 0..samples {
             trace.samples.push(self.step()?);
         }

@@ -8,12 +8,26 @@ pub use ofpid_core::ConfigError;
 use ofpid_core::StepError;
 
 /// A parameter error with the field, value and reason.
-pub(crate) fn invalid(field: &'static str, joint: Option<usize>, value: f64, reason: &'static str) -> ConfigError {
-    ConfigError { field, joint, value, reason }
+pub(crate) fn invalid(
+    field: &'static str,
+    joint: Option<usize>,
+    value: f64,
+    reason: &'static str,
+) -> ConfigError {
+    ConfigError {
+        field,
+        joint,
+        value,
+        reason,
+    }
 }
 
 /// Checks that `x` is finite and `>= 0`.
-pub(crate) fn non_negative(field: &'static str, joint: Option<usize>, x: f64) -> Result<(), ConfigError> {
+pub(crate) fn non_negative(
+    field: &'static str,
+    joint: Option<usize>,
+    x: f64,
+) -> Result<(), ConfigError> {
     if x.is_finite() && x >= 0.0 {
         Ok(())
     } else {
@@ -22,7 +36,11 @@ pub(crate) fn non_negative(field: &'static str, joint: Option<usize>, x: f64) ->
 }
 
 /// Checks that `x` is finite and `> 0`.
-pub(crate) fn positive(field: &'static str, joint: Option<usize>, x: f64) -> Result<(), ConfigError> {
+pub(crate) fn positive(
+    field: &'static str,
+    joint: Option<usize>,
+    x: f64,
+) -> Result<(), ConfigError> {
     if x.is_finite() && x > 0.0 {
         Ok(())
     } else {

@@ -43,7 +43,11 @@ impl<const N: usize> Metrics<N> {
             m.peak_torque = m.peak_torque.zip_map(&x.tau, |p, t| p.max(t.abs()));
             m.iae += e.abs() * dt;
             for j in 0..N {
-                let past = if first.setpoint[j] == first.q[j] { e[j].abs() } else { e[j] * direction[j] };
+                let past = if first.setpoint[j] == first.q[j] {
+                    e[j].abs()
+                } else {
+                    e[j] * direction[j]
+                };
                 m.overshoot[j] = m.overshoot[j].max(past);
             }
         }
@@ -55,8 +59,10 @@ impl<const N: usize> Metrics<N> {
 /// (s): the first sample after the last one outside; `None` if the last sample is outside.
 pub fn settling_time<const N: usize>(trace: &Trace<N>, tol: f64) -> [Option<f64>; N] {
     let s = &trace.samples;
-    core::array::from_fn(|j| match s.iter().rposition(|x| x.error()[j].abs() >= tol) {
-        None => s.first().map(|x| x.t),
-        Some(k) => s.get(k + 1).map(|x| x.t),
-    })
+    core::array::from_fn(
+        |j| match s.iter().rposition(|x| x.error()[j].abs() >= tol) {
+            None => s.first().map(|x| x.t),
+            Some(k) => s.get(k + 1).map(|x| x.t),
+        },
+    )
 }

@@ -25,7 +25,10 @@ pub struct Coulomb<const N: usize> {
 impl<const N: usize> Coulomb<N> {
     /// No Coulomb friction on any joint.
     pub fn zero() -> Self {
-        Self { positive: Vector::zeros(), negative: Vector::zeros() }
+        Self {
+            positive: Vector::zeros(),
+            negative: Vector::zeros(),
+        }
     }
 
     /// `true` if joint `i` has any Coulomb friction (so it can stick).

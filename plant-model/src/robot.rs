@@ -50,7 +50,10 @@ impl<const N: usize> Default for PlantState<N> {
 impl<const N: usize> PlantState<N> {
     /// At rest at positions `q` (rad).
     pub fn at_rest(q: Vector<N>) -> Self {
-        Self { q, dq: Vector::zeros() }
+        Self {
+            q,
+            dq: Vector::zeros(),
+        }
     }
 
     /// `true` if every entry is finite.
@@ -85,7 +88,12 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
     /// A simulator of `plant` starting from `state`, with the default 10 us substep and the
     /// brake released.
     pub fn new(plant: P, state: PlantState<N>) -> Result<Self, SimError> {
-        let mut sim = Self { plant, state: PlantState::default(), max_substep: DEFAULT_SUBSTEP, brake: [false; N] };
+        let mut sim = Self {
+            plant,
+            state: PlantState::default(),
+            max_substep: DEFAULT_SUBSTEP,
+            brake: [false; N],
+        };
         sim.set_state(state)?;
         Ok(sim)
     }
@@ -213,10 +221,17 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
     }
 
     /// Accelerations for fixed modes, and for stuck joints the torque needed to hold them.
-    fn eval(&self, q: &Vector<N>, dq: &Vector<N>, tau: &Vector<N>, modes: &[Mode; N]) -> (Vector<N>, Vector<N>) {
+    fn eval(
+        &self,
+        q: &Vector<N>,
+        dq: &Vector<N>,
+        tau: &Vector<N>,
+        modes: &[Mode; N],
+    ) -> (Vector<N>, Vector<N>) {
         let p = &self.plant;
         let m = p.mass_matrix(q);
-        let mut r = tau - p.coriolis_torque(q, dq) - p.viscous_friction().component_mul(dq) - p.gravity(q);
+        let mut r =
+            tau - p.coriolis_torque(q, dq) - p.viscous_friction().component_mul(dq) - p.gravity(q);
         // Reduced system: stuck rows/columns replaced by the identity (q''_i = 0); it stays
         // symmetric positive definite (blocks M_FF and I).
         let mut a = m;
@@ -259,6 +274,10 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
             };
         }
         for _ in 0..N {
+            let held_by_friction = (0..N).any(|i| modes[i] == Mode::Stuck && !self.brake[i]);
+            if !held_by_friction {
+                break;
+            }
             let (_, hold) = self.eval(&x.q, &x.dq, tau, &modes);
             let mut release: Option<(usize, f64, f64)> = None; // joint, excess, sliding friction
             for i in 0..N {
@@ -273,7 +292,7 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
                 } else {
                     continue;
                 };
-                if release.is_none_or(|(_, e, _)| excess > e) {
+                if release.map_or(true, |(_, e, _)| excess > e) {
                     release = Some((i, excess, f));
                 }
             }
@@ -327,7 +346,7 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
                     && x1.dq[i] * x.dq[i].signum() <= 0.0;
                 if crosses {
                     let hc = self.crossing(&x, tau, &modes, left, i);
-                    if first.is_none_or(|(h0, _)| hc < h0) {
+                    if first.map_or(true, |(h0, _)| hc < h0) {
                         first = Some((hc, i));
                     }
                 }
@@ -353,7 +372,14 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
 
     /// Step length in `(0, h]` at which joint `i`'s velocity reaches zero (Illinois method on
     /// `g(s) = q'_i(s) sgn q'_i(0)`, with `g(0) > 0 >= g(h)`).
-    fn crossing(&self, x: &PlantState<N>, tau: &Vector<N>, modes: &[Mode; N], h: f64, i: usize) -> f64 {
+    fn crossing(
+        &self,
+        x: &PlantState<N>,
+        tau: &Vector<N>,
+        modes: &[Mode; N],
+        h: f64,
+        i: usize,
+    ) -> f64 {
         let sign = x.dq[i].signum();
         let g = |s: f64| self.rk4(x, tau, modes, s).dq[i] * sign;
         let (mut lo, mut glo) = (0.0, x.dq[i].abs());

@@ -29,7 +29,12 @@ pub struct SensorConfig {
 
 impl Default for SensorConfig {
     fn default() -> Self {
-        Self { noise: 0.0, seed: 1, counts_per_rev: None, counts_per_rad: None }
+        Self {
+            noise: 0.0,
+            seed: 1,
+            counts_per_rev: None,
+            counts_per_rad: None,
+        }
     }
 }
 
@@ -43,7 +48,12 @@ impl SensorConfig {
         if let Some(c) = self.counts_per_rad {
             positive("counts_per_rad", None, c)?;
             if self.counts_per_rev.is_some() {
-                return Err(invalid("counts_per_rad", None, c, "give counts_per_rev or counts_per_rad, not both"));
+                return Err(invalid(
+                    "counts_per_rad",
+                    None,
+                    c,
+                    "give counts_per_rev or counts_per_rad, not both",
+                ));
             }
         }
         Ok(())
@@ -51,7 +61,8 @@ impl SensorConfig {
 
     /// Encoder resolution in counts per rad, if quantised.
     pub fn resolution(&self) -> Option<f64> {
-        self.counts_per_rad.or(self.counts_per_rev.map(|c| c / core::f64::consts::TAU))
+        self.counts_per_rad
+            .or(self.counts_per_rev.map(|c| c / core::f64::consts::TAU))
     }
 }
 
@@ -67,12 +78,20 @@ impl<const N: usize> Sensor<N> {
     /// A sensor with validated settings, its generator seeded from `cfg.seed`.
     pub fn new(cfg: SensorConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
-        Ok(Self { cfg, counts_per_rad: cfg.resolution(), rng: Pcg64Mcg::seed_from_u64(cfg.seed) })
+        Ok(Self {
+            cfg,
+            counts_per_rad: cfg.resolution(),
+            rng: Pcg64Mcg::seed_from_u64(cfg.seed),
+        })
     }
 
     /// An ideal sensor: no noise, no quantisation.
     pub fn ideal() -> Self {
-        Self { cfg: SensorConfig::default(), counts_per_rad: None, rng: Pcg64Mcg::seed_from_u64(1) }
+        Self {
+            cfg: SensorConfig::default(),
+            counts_per_rad: None,
+            rng: Pcg64Mcg::seed_from_u64(1),
+        }
     }
 
     /// The settings in use.
@@ -107,7 +126,11 @@ mod tests {
 
     #[test]
     fn noise_is_seeded_bounded_and_roughly_uniform() {
-        let cfg = SensorConfig { noise: 0.01, seed: 7, ..Default::default() };
+        let cfg = SensorConfig {
+            noise: 0.01,
+            seed: 7,
+            ..Default::default()
+        };
         let mut a = Sensor::<2>::new(cfg).unwrap();
         let mut b = Sensor::<2>::new(cfg).unwrap();
         let q = Vector::<2>::new(0.5, -0.25);
@@ -132,19 +155,48 @@ mod tests {
 
     #[test]
     fn quantisation() {
-        let mut s = Sensor::<2>::new(SensorConfig { counts_per_rad: Some(1000.0), ..Default::default() }).unwrap();
-        assert_eq!(s.measure(&Vector::<2>::new(0.12345, -0.0006)), Vector::<2>::new(0.123, -0.001));
-        let mut s = Sensor::<1>::new(SensorConfig { counts_per_rev: Some(4.0), ..Default::default() }).unwrap();
+        let mut s = Sensor::<2>::new(SensorConfig {
+            counts_per_rad: Some(1000.0),
+            ..Default::default()
+        })
+        .unwrap();
+        assert_eq!(
+            s.measure(&Vector::<2>::new(0.12345, -0.0006)),
+            Vector::<2>::new(0.123, -0.001)
+        );
+        let mut s = Sensor::<1>::new(SensorConfig {
+            counts_per_rev: Some(4.0),
+            ..Default::default()
+        })
+        .unwrap();
         let quarter = core::f64::consts::FRAC_PI_2;
         assert_eq!(s.measure(&Vector::<1>::new(quarter * 1.4))[0], quarter);
     }
 
     #[test]
     fn validation_names_the_field() {
-        let e = SensorConfig { noise: -1.0, ..Default::default() }.validate().unwrap_err();
+        let e = SensorConfig {
+            noise: -1.0,
+            ..Default::default()
+        }
+        .validate()
+        .unwrap_err();
         assert_eq!(e.field, "noise");
-        let both = SensorConfig { counts_per_rev: Some(1.0), counts_per_rad: Some(1.0), ..Default::default() };
+        let both = SensorConfig {
+            counts_per_rev: Some(1.0),
+            counts_per_rad: Some(1.0),
+            ..Default::default()
+        };
         assert_eq!(both.validate().unwrap_err().field, "counts_per_rad");
-        assert_eq!(SensorConfig { counts_per_rev: Some(0.0), ..Default::default() }.validate().unwrap_err().field, "counts_per_rev");
+        assert_eq!(
+            SensorConfig {
+                counts_per_rev: Some(0.0),
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err()
+            .field,
+            "counts_per_rev"
+        );
     }
 }

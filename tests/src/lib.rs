@@ -15,7 +15,10 @@ fn target_dir() -> PathBuf {
         return PathBuf::from(dir);
     }
     let exe = std::env::current_exe().expect("path of the test binary");
-    exe.ancestors().nth(3).expect("test binary lives in <target>/<profile>/deps").to_path_buf()
+    exe.ancestors()
+        .nth(3)
+        .expect("test binary lives in <target>/<profile>/deps")
+        .to_path_buf()
 }
 
 /// Path of a release build of the `ofpid` binary, built once per test process.
@@ -28,14 +31,29 @@ pub fn ofpid_bin() -> &'static Path {
         let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
         let target = target_dir();
         let out = Command::new(cargo)
-            .args(["build", "--quiet", "--release", "-p", "ofpid-cli", "--bin", "ofpid", "--manifest-path"])
+            .args([
+                "build",
+                "--quiet",
+                "--release",
+                "-p",
+                "ofpid-cli",
+                "--bin",
+                "ofpid",
+                "--manifest-path",
+            ])
             .arg(&manifest)
             .arg("--target-dir")
             .arg(&target)
             .output()
             .expect("run cargo build for the ofpid binary");
-        assert!(out.status.success(), "cargo build -p ofpid-cli failed:\n{}", String::from_utf8_lossy(&out.stderr));
-        target.join("release").join(format!("ofpid{}", std::env::consts::EXE_SUFFIX))
+        assert!(
+            out.status.success(),
+            "cargo build -p ofpid-cli failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        target
+            .join("release")
+            .join(format!("ofpid{}", std::env::consts::EXE_SUFFIX))
     })
 }
 

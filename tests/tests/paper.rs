@@ -30,34 +30,61 @@ fn run(name: &str, args: &[&str]) -> Vec<Row> {
         .arg(&dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}"));
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no column {name}"))
+    };
     let (e1, e2) = (col("e1"), col("e2"));
     lines
         .map(|l| {
             let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
-            Row { t: v[0], e: [v[e1], v[e2]] }
+            Row {
+                t: v[0],
+                e: [v[e1], v[e2]],
+            }
         })
         .collect()
 }
 
 fn at(rows: &[Row], t: f64) -> &Row {
-    rows.iter().find(|r| (r.t - t).abs() < 1e-9).unwrap_or_else(|| panic!("no sample at {t} s"))
+    rows.iter()
+        .find(|r| (r.t - t).abs() < 1e-9)
+        .unwrap_or_else(|| panic!("no sample at {t} s"))
 }
 
 #[test]
 fn without_friction_it_converges_below_1e_4_rad() {
-    let rows = run("paper-no-coulomb", &["--no-coulomb", "--noise", "0", "--duration", "11"]);
+    let rows = run(
+        "paper-no-coulomb",
+        &["--no-coulomb", "--noise", "0", "--duration", "11"],
+    );
     let (r5, r10, r11) = (at(&rows, 5.0), at(&rows, 10.0), at(&rows, 11.0));
     assert!(r10.e[0].abs() < 1e-4, "joint 1 error at 10 s: {}", r10.e[0]);
-    assert!(r11.e.iter().all(|e| e.abs() < 1e-4), "errors at 11 s: {:?}", r11.e);
+    assert!(
+        r11.e.iter().all(|e| e.abs() < 1e-4),
+        "errors at 11 s: {:?}",
+        r11.e
+    );
     // Joint 2 decays on the slow mode, not stalled at an offset.
     let rate = (r5.e[1] / r10.e[1]).ln() / 5.0;
-    assert!((rate / 0.388 - 1.0).abs() < 0.15, "joint 2 decay rate {rate} 1/s");
-    assert!(rows.iter().filter(|r| r.t >= 5.0).all(|r| r.e[1].abs() <= r5.e[1].abs()));
+    assert!(
+        (rate / 0.388 - 1.0).abs() < 0.15,
+        "joint 2 decay rate {rate} 1/s"
+    );
+    assert!(rows
+        .iter()
+        .filter(|r| r.t >= 5.0)
+        .all(|r| r.e[1].abs() <= r5.e[1].abs()));
 }
 
 #[test]
@@ -65,15 +92,27 @@ fn with_coulomb_friction_it_converges_below_2e_3_rad_by_10_s() {
     let rows = run("paper-coulomb", &["--noise", "0", "--duration", "10"]);
     let last = rows.last().unwrap();
     assert!((last.t - 10.0).abs() < 1e-9);
-    assert!(last.e.iter().all(|e| e.abs() < 2e-3), "errors at 10 s: {:?}", last.e);
+    assert!(
+        last.e.iter().all(|e| e.abs() < 2e-3),
+        "errors at 10 s: {:?}",
+        last.e
+    );
     // As the paper claims, both joints are within 0.01 rad after about a second.
-    assert!(rows.iter().filter(|r| r.t >= 1.5).all(|r| r.e.iter().all(|e| e.abs() < 0.01)));
+    assert!(rows
+        .iter()
+        .filter(|r| r.t >= 1.5)
+        .all(|r| r.e.iter().all(|e| e.abs() < 0.01)));
 }
 
 #[test]
 fn with_0_01_rad_noise_it_stays_bounded_after_2_s() {
     let rows = run("paper-noise", &["--noise", "0.01", "--duration", "10"]);
-    let worst = rows.iter().filter(|r| r.t >= 2.0).flat_map(|r| r.e).map(f64::abs).fold(0.0, f64::max);
+    let worst = rows
+        .iter()
+        .filter(|r| r.t >= 2.0)
+        .flat_map(|r| r.e)
+        .map(f64::abs)
+        .fold(0.0, f64::max);
     assert!(worst < 0.02, "max |q - q_d| after 2 s: {worst} rad");
     assert!(worst > 0.0);
 }
