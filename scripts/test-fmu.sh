@@ -4,6 +4,7 @@
 # 1. a Python virtual environment at .venv with FMPy and pytest (pinned versions,
 #    fmu/python-tests/requirements.txt)
 # 2. cargo xtask fmu: builds and packs target/fmu/OfpidController.fmu and OfpidArm2.fmu
+#    (and --joints 3 into target/fmu-3joints, to test the N-joint build)
 # 3. the `ofpid` binary, whose `simulate --csv` is the in-process reference trajectory
 # 4. `fmpy validate` (must report no problems) and `fmpy simulate` for both FMUs
 # 5. pytest fmu/python-tests: co-simulation through FMPy's FMU2Slave API against
@@ -20,11 +21,13 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r fmu/python-tests/requirements.txt
 
-step "build and pack the FMUs (cargo xtask fmu)"
+step "build and pack the FMUs (cargo xtask fmu), and a 3-joint controller"
+cargo xtask fmu --joints 3 --out target/fmu-3joints
 cargo xtask fmu
 cargo build --release --quiet -p ofpid-cli
 
 export OFPID_FMU_DIR="$PWD/target/fmu"
+export OFPID_FMU3_DIR="$PWD/target/fmu-3joints"
 export OFPID_BIN="$PWD/target/release/ofpid"
 for fmu in OfpidController OfpidArm2; do
     step "fmpy validate $fmu.fmu"

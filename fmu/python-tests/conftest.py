@@ -17,6 +17,7 @@ import fmpy  # noqa: F401  (a missing FMPy must fail the run, not skip it)
 
 ROOT = Path(__file__).resolve().parents[2]
 FMU_DIR = Path(os.environ.get("OFPID_FMU_DIR", ROOT / "target" / "fmu"))
+FMU3_DIR = Path(os.environ.get("OFPID_FMU3_DIR", ROOT / "target" / "fmu-3joints"))
 OFPID_BIN = Path(os.environ.get("OFPID_BIN", ROOT / "target" / "release" / "ofpid"))
 
 T = 1e-3  # sampling period of the paper preset (s)
@@ -26,6 +27,13 @@ T = 1e-3  # sampling period of the paper preset (s)
 def controller_fmu():
     path = FMU_DIR / "OfpidController.fmu"
     assert path.is_file(), f"{path} missing: run `cargo xtask fmu` first"
+    return str(path)
+
+
+@pytest.fixture(scope="session")
+def controller3_fmu():
+    path = FMU3_DIR / "OfpidController.fmu"
+    assert path.is_file(), f"{path} missing: run `cargo xtask fmu --joints 3 --out {FMU3_DIR}` first"
     return str(path)
 
 

@@ -1,5 +1,6 @@
 """The ofpid FMUs through FMPy: validation, simulation, and co-simulation of controller and
-arm by two independent masters (a hand-written FMU2Slave loop and FMPy's SSP runner)."""
+arm by independent masters: a hand-written FMU2Slave loop (zero delay, against
+`ofpid simulate`), FMPy's SSP runner and OSP libcosim (fixed-step, one-step delay)."""
 
 import math
 import os
@@ -52,6 +53,20 @@ def test_controller_simulates_with_the_paper_start_values(controller_fmu):
     assert res["tau[2]"][0] == pytest.approx(155 * math.pi / 2, rel=1e-12)
     # The integral grows against the constant error: the torque rises.
     assert res["tau[1]"][-1] > res["tau[1]"][0]
+
+
+def test_three_joint_controller_from_xtask_joints_3(controller3_fmu):
+    assert validate_fmu(controller3_fmu) == []
+    md = read_model_description(controller3_fmu)
+    names = {v.name for v in md.modelVariables}
+    assert {"q[3]", "q_d[3]", "tau[3]", "kp[3]", "torque_limit[3]"} <= names
+    assert "q[4]" not in names
+    # Instantiation checks the GUID: this library really is the 3-joint build.
+    res = simulate_fmu(controller3_fmu, stop_time=0.01, step_size=T, start_values={"q_d[3]": 0.5},
+                       output=["tau[1]", "tau[2]", "tau[3]"])
+    # Default gains on every joint: Kp + Ki = 5 + 150.
+    assert res["tau[3]"][0] == pytest.approx(155 * 0.5, rel=1e-12)
+    assert res["tau[1]"][0] == 0.0 and res["tau[2]"][0] == 0.0
 
 
 def test_arm_simulates_a_constant_torque(arm_fmu):
@@ -178,14 +193,19 @@ SSD = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-def jacobi_cosim(controller_fmu, arm_fmu, samples):
+def jacobi_cosim(controller_fmu, arm_fmu, samples, exchange_at_start):
     """The fixed-step Jacobi scheme of a master that exchanges values only after all slaves
-    stepped (FMPy's SSP runner; connectors start at 0): over [kT, (k+1)T) the controller runs
-    sample k with q_meas(kT) (0 at k = 0), the arm gets the torque read after the previous
-    step, which used the measurement one step older. So the arm sees a one-step delay."""
+    stepped: over [kT, (k+1)T) the controller runs sample k with q_meas(kT), and the arm gets
+    the torque read after the previous step, which used the measurement one step older. So
+    the arm sees a one-step delay. FMPy's SSP runner starts with all connections at 0
+    (`exchange_at_start=False`); libcosim exchanges the initial outputs first (`True`)."""
     ctrl = Slave(controller_fmu, "controller")
     arm = Slave(arm_fmu, "arm")
     cq, atau = [0.0, 0.0], [0.0, 0.0]
+    if exchange_at_start:
+        cq = arm.get(*QM)
+        ctrl.set(Q, cq)
+        atau = ctrl.get(*TAU)
     q_after = []
     try:
         for k in range(samples):
@@ -203,6 +223,18 @@ def jacobi_cosim(controller_fmu, arm_fmu, samples):
     return np.array(q_after)
 
 
+def assert_close_to_zero_delay_loop(q, reference):
+    """A one-step delay changes the transient (about 0.07 rad on the light, stiff joint 2),
+    but the loop stays close to the zero-delay in-process one (q at t = (k+1) T) and still
+    reaches the setpoint."""
+    ref = np.column_stack([reference[0.0]["q1"], reference[0.0]["q2"]])[1:]
+    m = min(len(q), len(ref))
+    dev = np.max(np.abs(q[:m] - ref[:m]))
+    assert 1e-6 < dev < 0.1, f"deviation from the zero-delay loop {dev} rad"
+    assert abs(q[-1, 0] - math.pi / 4) < 1e-2
+    assert abs(q[-1, 1] - math.pi / 2) < 1e-2
+
+
 def test_ssp_runner_cosimulates_with_one_step_delay(controller_fmu, arm_fmu, reference, tmp_path):
     ssp = tmp_path / "loop.ssp"
     with zipfile.ZipFile(ssp, "w") as z:
@@ -215,17 +247,37 @@ def test_ssp_runner_cosimulates_with_one_step_delay(controller_fmu, arm_fmu, ref
     q_ssp = np.column_stack([res["arm.q[1]"], res["arm.q[2]"]])
     n = len(q_ssp)
     assert n in (2000, 2001)  # `while time < stop` with accumulated float time
-    expected = jacobi_cosim(controller_fmu, arm_fmu, n)
+    expected = jacobi_cosim(controller_fmu, arm_fmu, n, exchange_at_start=False)
     assert np.max(np.abs(q_ssp - expected)) <= 1e-12
-    # Against the zero-delay in-process loop (q at t = (k+1) T): the delay shows (about
-    # 0.07 rad on the light, stiff joint 2 during the transient), but the loop stays close to
-    # it and still reaches the setpoint.
-    ref = np.column_stack([reference[0.0]["q1"], reference[0.0]["q2"]])[1:]
-    m = min(n, len(ref))
-    dev = np.max(np.abs(q_ssp[:m] - ref[:m]))
-    assert 1e-6 < dev < 0.1, f"deviation from the zero-delay loop {dev} rad"
-    assert abs(q_ssp[-1, 0] - math.pi / 4) < 1e-2
-    assert abs(q_ssp[-1, 1] - math.pi / 2) < 1e-2
+    assert_close_to_zero_delay_loop(q_ssp, reference)
+
+
+def test_libcosim_cosimulates_with_one_step_delay(controller_fmu, arm_fmu, reference):
+    """OSP libcosim (libcosimpy), fixed-step algorithm, step T, the same connections."""
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.WARNING)
+    ex = CosimExecution.from_step_size(step_size=int(round(T * 1e9)))  # ns
+    c = ex.add_local_slave(CosimLocalSlave(fmu_path=controller_fmu, instance_name="controller"))
+    a = ex.add_local_slave(CosimLocalSlave(fmu_path=arm_fmu, instance_name="arm"))
+    cv = {v.name.decode(): v.reference for v in ex.slave_variables(c)}
+    av = {v.name.decode(): v.reference for v in ex.slave_variables(a)}
+    for j in (1, 2):
+        assert ex.connect_real_variables(a, av[f"q_meas[{j}]"], c, cv[f"q[{j}]"]) == 0  # C success
+        assert ex.connect_real_variables(c, cv[f"tau[{j}]"], a, av[f"tau[{j}]"]) == 0
+    obs = CosimObserver.create_last_value()
+    assert ex.add_observer(obs)
+    q = []
+    for _ in range(2000):
+        assert ex.step(1)
+        q.append(obs.last_real_values(a, [av["q[1]"], av["q[2]"]]))
+    q = np.array(q)
+    expected = jacobi_cosim(controller_fmu, arm_fmu, len(q), exchange_at_start=True)
+    assert np.max(np.abs(q - expected)) <= 1e-12
+    assert_close_to_zero_delay_loop(q, reference)
 
 
 def test_variable_communication_steps_keep_the_sample_clock(controller_fmu):
