@@ -402,6 +402,7 @@ fn write_all<const N: usize>(
     let mut s = Summary::default();
     let (mut jitter, mut latency) = (Vec::new(), Vec::new());
     let mut line = String::new();
+    let mut last_restart = None;
     // The writer polls instead of blocking in recv: a blocked receiver would make every
     // try_send in the loop wake it (a futex call and, on one CPU, a context switch).
     loop {
@@ -456,7 +457,11 @@ fn write_all<const N: usize>(
                     eprintln!("ofpid drive [cycle {cycle}]: {text}");
                 }
                 if let Event::BusError(e) = event {
-                    if e.is_bus_off() && opts.restart_on_bus_off {
+                    // at most one restart attempt per second, however many reports arrive
+                    let due = last_restart
+                        .is_none_or(|t: std::time::Instant| t.elapsed().as_secs_f64() >= 1.0);
+                    if e.is_bus_off() && opts.restart_on_bus_off && due {
+                        last_restart = Some(std::time::Instant::now());
                         let msg = restart_interface(&opts.iface);
                         if opts.print_events {
                             eprintln!("ofpid drive: {msg}");

@@ -231,3 +231,45 @@ fn sigterm_disables_the_drives_before_exit() {
         );
     }
 }
+
+/// An error frame on the bus (here: bus-off, written by a test socket) is decoded and reported,
+/// and the restart attempt's result is reported too (vcan cannot be restarted).
+#[test]
+fn bus_off_error_frame_is_reported() {
+    use socketcan::{CanErrorFrame, CanSocket, Socket};
+    let iface = "vcan3";
+    require_can(iface);
+    let mut setup = example();
+    setup.can.restart_on_bus_off = true;
+    let dir = scratch("busoff");
+    let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
+    let injector = CanSocket::open(iface).unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let s = stop.clone();
+    let inject = std::thread::spawn(move || {
+        // CAN_ERR_BUSOFF, and a controller error-passive report with counters
+        let off = CanErrorFrame::new_error(0x040, &[0; 8]).unwrap();
+        let passive = CanErrorFrame::new_error(0x204, &[0, 0x20, 0, 0, 0, 0, 0x80, 0x05]).unwrap();
+        while !s.load(std::sync::atomic::Ordering::Relaxed) {
+            let _ = injector.write_frame(&off);
+            let _ = injector.write_frame(&passive);
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    });
+    let run = drive(&setup, iface, true, Some(0.3), &dir);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    inject.join().unwrap();
+    vd.finish();
+    let ev = &run.summary.events;
+    assert!(ev.iter().any(|e| e.contains("BUS-OFF")), "{ev:?}");
+    assert!(ev.iter().any(|e| e.contains("restart")), "{ev:?}");
+    assert!(
+        ev.iter()
+            .any(|e| e.contains("bus error") && e.to_lowercase().contains("passive")),
+        "{ev:?}"
+    );
+    // error frames are logged in candump format with the error flag
+    assert!(read_log(&run.log)
+        .iter()
+        .any(|(_, _, id, _)| *id == 0x2000_0040));
+}

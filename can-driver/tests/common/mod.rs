@@ -146,7 +146,7 @@ pub fn drive(setup: &Setup, iface: &str, lockstep: bool, duration: Option<f64>, 
         csv: Some(csv.clone()),
         period,
         print_events: true,
-        restart_on_bus_off: false,
+        restart_on_bus_off: setup.can.restart_on_bus_off,
     };
     let (tx, writer) = spawn_writer::<2>(opts, 1 << 16).unwrap();
     let reg = Regulator::new(setup.controller).unwrap();
