@@ -3,6 +3,7 @@
 //!    another, nothing else; a stimulus every period;
 //! 2. the driver in real-time mode (absolute deadlines, no lock-step) against the virtual
 //!    drive in `--realtime` mode.
+//!
 //! An independent observer socket with kernel receive timestamps (SO_TIMESTAMPNS) times
 //! feedback-frame-in to torque-frame-out for both, so both figures carry the same
 //! measurement overhead. Also reports the driver's period jitter. Run by

@@ -458,8 +458,9 @@ fn write_all<const N: usize>(
                 }
                 if let Event::BusError(e) = event {
                     // at most one restart attempt per second, however many reports arrive
-                    let due = last_restart
-                        .is_none_or(|t: std::time::Instant| t.elapsed().as_secs_f64() >= 1.0);
+                    let due = last_restart.map_or(true, |t: std::time::Instant| {
+                        t.elapsed().as_secs_f64() >= 1.0
+                    });
                     if e.is_bus_off() && opts.restart_on_bus_off && due {
                         last_restart = Some(std::time::Instant::now());
                         let msg = restart_interface(&opts.iface);
