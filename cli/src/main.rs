@@ -3,6 +3,7 @@
 
 mod config;
 mod drive;
+mod gains;
 mod plot;
 mod preset;
 mod simulate;
@@ -24,6 +25,8 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Print a preset's full TOML configuration, to edit and pass to `--config`.
     Preset(preset::PresetArgs),
+    /// Stability conditions (20)-(24): check gains, design certified ones, Monte Carlo.
+    Gains(gains::GainsArgs),
     /// Run the regulator on CiA 402 drives over SocketCAN (or `--check` a config).
     Drive(drive::DriveArgs),
     /// Emulate the CiA 402 drives on a CAN interface with the simulated arm.
@@ -34,6 +37,7 @@ fn main() -> std::process::ExitCode {
     let result = match Cli::parse().command {
         Command::Simulate(args) => simulate::run(&args),
         Command::Preset(args) => preset::run(&args),
+        Command::Gains(args) => gains::run(&args),
         Command::Drive(args) => drive::run(&args),
         Command::VirtualDrive(args) => virtual_drive::run(&args),
     };

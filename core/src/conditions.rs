@@ -142,17 +142,34 @@ impl<const N: usize> RobotBounds<N> {
     /// Checks that every bound is finite, `0 < mass_min <= mass_max`, `coriolis >= 0`, `D >= 0`.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.mass_min.is_finite() && self.mass_min > 0.0) {
-            return Err(ConfigError::scalar("mass_min", self.mass_min, "must be finite and > 0"));
+            return Err(ConfigError::scalar(
+                "mass_min",
+                self.mass_min,
+                "must be finite and > 0",
+            ));
         }
         if !(self.mass_max.is_finite() && self.mass_max >= self.mass_min) {
-            return Err(ConfigError::scalar("mass_max", self.mass_max, "must be finite and >= mass_min"));
+            return Err(ConfigError::scalar(
+                "mass_max",
+                self.mass_max,
+                "must be finite and >= mass_min",
+            ));
         }
         if !(self.coriolis.is_finite() && self.coriolis >= 0.0) {
-            return Err(ConfigError::scalar("coriolis", self.coriolis, "must be finite and >= 0"));
+            return Err(ConfigError::scalar(
+                "coriolis",
+                self.coriolis,
+                "must be finite and >= 0",
+            ));
         }
         for (j, &d) in self.viscous.iter().enumerate() {
             if !(d.is_finite() && d >= 0.0) {
-                return Err(ConfigError { field: "viscous", joint: Some(j), value: d, reason: "must be finite and >= 0" });
+                return Err(ConfigError {
+                    field: "viscous",
+                    joint: Some(j),
+                    value: d,
+                    reason: "must be finite and >= 0",
+                });
             }
         }
         Ok(())
@@ -218,9 +235,17 @@ pub struct GridSpec {
 
 impl GridSpec {
     /// A grid for 2 joints: about 10^5 points, a few tens of ms in release.
-    pub const DEFAULT: Self = Self { torus: 181, uniform: 241, near_zero: 60 };
+    pub const DEFAULT: Self = Self {
+        torus: 181,
+        uniform: 241,
+        near_zero: 60,
+    };
     /// A coarse grid for searches.
-    pub const COARSE: Self = Self { torus: 73, uniform: 101, near_zero: 30 };
+    pub const COARSE: Self = Self {
+        torus: 73,
+        uniform: 101,
+        near_zero: 30,
+    };
 
     fn axis_len(&self) -> usize {
         (self.uniform | 1) + 2 * self.near_zero + 4
@@ -320,7 +345,15 @@ impl Conditions {
     }
     /// All seven rows, primary and alternative readings, in table order.
     pub fn rows(&self) -> [&Condition; 7] {
-        [&self.c20, &self.c21, &self.c22, &self.c22_factor2, &self.c23, &self.c23_half, &self.c24]
+        [
+            &self.c20,
+            &self.c21,
+            &self.c22,
+            &self.c22_factor2,
+            &self.c23,
+            &self.c23_half,
+            &self.c24,
+        ]
     }
     /// `true` if every condition of the primary reading holds: the gains are certified.
     pub fn certified(&self) -> bool {
@@ -616,14 +649,19 @@ pub fn for_each_index<const N: usize>(points: usize, mut f: impl FnMut(&[usize; 
 fn axis_point(grid: &GridSpec, sat: &Saturation, r: f64, k: usize) -> f64 {
     let nu = grid.uniform | 1;
     if k < nu {
-        return -r + 2.0 * r * k as f64 / (nu - 1) as f64;
+        // exact 0 in the middle: r (2k - (nu-1)) / (nu-1)
+        return r * (2.0 * k as f64 - (nu - 1) as f64) / (nu - 1) as f64;
     }
     let k = k - nu;
     let ng = grid.near_zero;
     if k < 2 * ng {
         let lo = sat.delta() * 1e-2;
         let i = k / 2;
-        let x = if ng > 1 { lo * libm::pow(r / lo, i as f64 / (ng - 1) as f64) } else { lo };
+        let x = if ng > 1 {
+            lo * libm::pow(r / lo, i as f64 / (ng - 1) as f64)
+        } else {
+            lo
+        };
         let x = x.min(r);
         return if k % 2 == 0 { x } else { -x };
     }
@@ -674,7 +712,9 @@ pub fn tail_radius<const N: usize>(
     let quad: Vector<N> = Vector::from_fn(|i, _| stats.g_d[i] * stats.g_d[i] / (4.0 * c23 * kp[i]));
     let quad_sum: f64 = quad.iter().sum();
     Vector::from_fn(|j, _| {
-        let r24 = sat.beta().max((sum_n + t24 * n * lvl * lvl) / (lvl * kp[j]));
+        let r24 = sat
+            .beta()
+            .max((sum_n + t24 * n * lvl * lvl) / (lvl * kp[j]));
         let w = stats.u_drop + quad_sum - quad[j] + t23 * n * lvl * lvl;
         let g = stats.g_d[j].abs();
         let ck = c23 * kp[j];
@@ -715,7 +755,9 @@ pub fn gravity_conditions<const N: usize>(
     };
     for_each_index::<N>(grid.axis_len(), |idx| {
         let dq = Vector::<N>::from_fn(|j, _| axis_point(&grid, sat, radius[j], idx[j]));
-        let Some(p) = point_terms(model, sat, setpoint, &stats, &dq) else { return };
+        let Some(p) = point_terms(model, sat, setpoint, &stats, &dq) else {
+            return;
+        };
         let quad: f64 = (0..N).map(|j| kp[j] * dq[j] * dq[j]).sum();
         let lin: f64 = (0..N).map(|j| kp[j] * p.sdq[j]).sum();
         let r23 = (p.h0 + 0.25 * quad) / p.s2;
@@ -756,11 +798,13 @@ fn point_terms<const N: usize>(
     stats: &GravityStats<N>,
     dq: &Vector<N>,
 ) -> Option<PointTerms<N>> {
-    let s = dq.map(|x| sat.s(x));
-    let s2 = s.dot(&s);
-    if s2 <= 0.0 {
+    // Below delta/1000 on every joint the ratios are rounding noise; their limit at 0 is
+    // resolved by the geometric points down to delta/100.
+    if dq.iter().all(|x| x.abs() < 1e-3 * sat.delta()) {
         return None;
     }
+    let s = dq.map(|x| sat.s(x));
+    let s2 = s.dot(&s);
     let q = setpoint + dq;
     let dg = model.gravity(&q) - stats.g_d;
     Some(PointTerms {
@@ -795,14 +839,17 @@ fn min_scale<const N: usize>(
         let mut impossible = false;
         for_each_index::<N>(grid.axis_len(), |idx| {
             let dq = Vector::<N>::from_fn(|j, _| axis_point(&grid, sat, radius[j], idx[j]));
-            let Some(p) = point_terms(model, sat, setpoint, stats, &dq) else { return };
+            let Some(p) = point_terms(model, sat, setpoint, stats, &dq) else {
+                return;
+            };
             let quad_b: f64 = (0..N).map(|j| base[j] * dq[j] * dq[j]).sum();
             let quad_w: f64 = (0..N).map(|j| w[j] * dq[j] * dq[j]).sum();
             let lin_b: f64 = (0..N).map(|j| base[j] * p.sdq[j]).sum();
             let lin_w: f64 = (0..N).map(|j| w[j] * p.sdq[j]).sum();
             // (24): sg + lin_b + mu lin_w >= t24 s2
             let deficit24 = t24 * p.s2 - p.sg - lin_b;
-            if deficit24 > 0.0 {
+            let tol24 = 1e-9 * (t24 * p.s2 + p.sg.abs() + lin_b.abs());
+            if deficit24 > tol24 {
                 if lin_w > 0.0 {
                     need = need.max(deficit24 / lin_w);
                 } else {
@@ -811,7 +858,8 @@ fn min_scale<const N: usize>(
             }
             // (23): h0 + (quad_b + mu quad_w)/4 >= t23 s2
             let deficit23 = t23 * p.s2 - p.h0 - 0.25 * quad_b;
-            if deficit23 > 0.0 {
+            let tol23 = 1e-9 * (t23 * p.s2 + p.h0.abs() + quad_b);
+            if deficit23 > tol23 {
                 if quad_w > 0.0 {
                     need = need.max(4.0 * deficit23 / quad_w);
                 } else {
@@ -1008,13 +1056,25 @@ pub fn design<const N: usize>(
     let (alpha, beta, delta) = wishes.saturation;
     let sat = Saturation::new(alpha, beta, delta)?;
     if !(wishes.lambda_fraction > 0.0 && wishes.lambda_fraction < 1.0) {
-        return Err(ConfigError::scalar("lambda_fraction", wishes.lambda_fraction, "must be in (0, 1)").into());
+        return Err(ConfigError::scalar(
+            "lambda_fraction",
+            wishes.lambda_fraction,
+            "must be in (0, 1)",
+        )
+        .into());
     }
     if !(wishes.kp_margin.is_finite() && wishes.kp_margin >= 1.0) {
-        return Err(ConfigError::scalar("kp_margin", wishes.kp_margin, "must be finite and >= 1").into());
+        return Err(
+            ConfigError::scalar("kp_margin", wishes.kp_margin, "must be finite and >= 1").into(),
+        );
     }
     if !(wishes.damping_ratio.is_finite() && wishes.damping_ratio > 0.0) {
-        return Err(ConfigError::scalar("damping_ratio", wishes.damping_ratio, "must be finite and > 0").into());
+        return Err(ConfigError::scalar(
+            "damping_ratio",
+            wishes.damping_ratio,
+            "must be finite and > 0",
+        )
+        .into());
     }
     let t = wishes.sample_period;
     if !(t.is_finite() && t > 0.0) {
@@ -1022,7 +1082,12 @@ pub fn design<const N: usize>(
     }
     for (j, &m) in wishes.joint_inertia.iter().enumerate() {
         if !(m.is_finite() && m > 0.0) {
-            return Err(DesignError::Config(ConfigError { field: "joint_inertia", joint: Some(j), value: m, reason: "must be finite and > 0" }));
+            return Err(DesignError::Config(ConfigError {
+                field: "joint_inertia",
+                joint: Some(j),
+                value: m,
+                reason: "must be finite and > 0",
+            }));
         }
     }
     let lemma = lemma1(&sat);
@@ -1030,7 +1095,12 @@ pub fn design<const N: usize>(
     let (d_min, _) = min_of(&bounds.viscous);
     let lambda = wishes.lambda_fraction * d_min / c0v;
     if lambda.is_nan() || lambda <= 0.0 {
-        return Err(ConfigError::scalar("viscous", d_min, "(20) needs D > 0: no lambda > 0 satisfies it").into());
+        return Err(ConfigError::scalar(
+            "viscous",
+            d_min,
+            "(20) needs D > 0: no lambda > 0 satisfies it",
+        )
+        .into());
     }
     let stats = gravity_stats(model, &wishes.setpoint, GridSpec::COARSE.torus);
     let step = wishes.setpoint - wishes.initial_q;
@@ -1059,7 +1129,16 @@ pub fn design<const N: usize>(
                 // smallest K (bisection in log) whose estimate meets the target
                 let est = |k: f64| {
                     let ki = (k - kp[j]).max(0.0);
-                    settle_estimate(&sat, lambda, k, ki, stats.g_d[j], stats.stiffness[j], m[j], 0.01)
+                    settle_estimate(
+                        &sat,
+                        lambda,
+                        k,
+                        ki,
+                        stats.g_d[j],
+                        stats.stiffness[j],
+                        m[j],
+                        0.01,
+                    )
                 };
                 let (mut lo, mut hi) = ((kp[j] * 1.01).max(1.0), 1e7);
                 if est(lo) <= target {
@@ -1116,21 +1195,44 @@ pub fn design<const N: usize>(
         let t24 = half_kd * 1.05 + 1e-3;
         let t23 = 1e-3;
         let ones = Vector::<N>::repeat(1.0);
-        let mu = min_scale(model, &sat, &wishes.setpoint, &stats, &Vector::zeros(), &ones, t23, t24, GridSpec::COARSE)
-            .ok_or(DesignError::NoKp)?;
-        let mut kpn = ones * mu.max(1e-6);
+        let mu = min_scale(
+            model,
+            &sat,
+            &wishes.setpoint,
+            &stats,
+            &Vector::zeros(),
+            &ones,
+            t23,
+            t24,
+            GridSpec::COARSE,
+        )
+        .ok_or(DesignError::NoKp)?;
+        // Common scale first, then each joint down to its own minimum with the others at
+        // their final (margin-inflated) values, so every joint keeps the margin.
+        let mut kpn = ones * (mu.max(1e-6) * wishes.kp_margin);
         for j in 0..N {
             let mut base = kpn;
             base[j] = 0.0;
             let mut e = Vector::<N>::zeros();
             e[j] = 1.0;
-            if let Some(v) = min_scale(model, &sat, &wishes.setpoint, &stats, &base, &e, t23, t24, GridSpec::COARSE) {
-                kpn[j] = v.min(kpn[j]);
+            let r = min_scale(
+                model,
+                &sat,
+                &wishes.setpoint,
+                &stats,
+                &base,
+                &e,
+                t23,
+                t24,
+                GridSpec::COARSE,
+            );
+            if let Some(v) = r {
+                kpn[j] = (v * wishes.kp_margin).min(kpn[j]);
             }
         }
         let floor22 = 4.0 * lambda * lambda * bounds.mass_max / (lemma.kappa * lemma.b);
         for j in 0..N {
-            let v = kpn[j] * wishes.kp_margin;
+            let v = kpn[j];
             if v < floor22 {
                 kpn[j] = floor22 * wishes.kp_margin;
                 kp_by[j] = Binding::Condition("(22)");
@@ -1170,9 +1272,19 @@ pub fn design<const N: usize>(
         cfg.ki = stiff - cfg.kp;
         conditions = check(&cfg, bounds, Gravity::Model(model, GridSpec::DEFAULT))?;
     }
-    let integral_time = Vector::<N>::from_fn(|j, _| (stiff[j] + stats.stiffness[j]) / (cfg.ki[j] * lambda * s0));
+    let integral_time =
+        Vector::<N>::from_fn(|j, _| (stiff[j] + stats.stiffness[j]) / (cfg.ki[j] * lambda * s0));
     let settle = Vector::<N>::from_fn(|j, _| {
-        settle_estimate(&sat, lambda, stiff[j], cfg.ki[j], stats.g_d[j], stats.stiffness[j], m[j], 0.01)
+        settle_estimate(
+            &sat,
+            lambda,
+            stiff[j],
+            cfg.ki[j],
+            stats.g_d[j],
+            stats.stiffness[j],
+            m[j],
+            0.01,
+        )
     });
     Ok(Design {
         config: cfg,
@@ -1223,8 +1335,14 @@ mod tests {
                 };
                 for x in [x, -x] {
                     let (s, pot) = (sat.s(x), sat.potential(x));
-                    assert!(pot >= l.b * s * s * (1.0 - 1e-12), "S >= b s^2 fails at {x} for {sat:?}");
-                    assert!(x * x >= l.kappa * pot * (1.0 - 1e-12), "x^2 >= kappa S fails at {x}");
+                    assert!(
+                        pot >= l.b * s * s * (1.0 - 1e-12),
+                        "S >= b s^2 fails at {x} for {sat:?}"
+                    );
+                    assert!(
+                        x * x >= l.kappa * pot * (1.0 - 1e-12),
+                        "x^2 >= kappa S fails at {x}"
+                    );
                     assert!(s.abs() <= l.rho * x.abs() * (1.0 + 1e-12));
                     b = b.min(pot / (s * s));
                     kappa = kappa.min(x * x / pot);
@@ -1234,10 +1352,22 @@ mod tests {
                 slope = slope.max((sat.s(x + h) - sat.s(x - h)) / (2.0 * h));
             }
             // the analytic values are the infima: the grid gets within 1e-6
-            assert!((b - l.b).abs() <= 1e-6 * l.b, "b {b} vs {} for {sat:?}", l.b);
-            assert!((kappa - l.kappa).abs() <= 1e-6 * l.kappa, "kappa {kappa} vs {} for {sat:?}", l.kappa);
+            assert!(
+                (b - l.b).abs() <= 1e-6 * l.b,
+                "b {b} vs {} for {sat:?}",
+                l.b
+            );
+            assert!(
+                (kappa - l.kappa).abs() <= 1e-6 * l.kappa,
+                "kappa {kappa} vs {} for {sat:?}",
+                l.kappa
+            );
             assert!((rho - l.rho).abs() <= 1e-9 * l.rho);
-            assert!((slope - l.max_slope).abs() <= 1e-3 * l.max_slope, "slope {slope} vs {}", l.max_slope);
+            assert!(
+                (slope - l.max_slope).abs() <= 1e-3 * l.max_slope,
+                "slope {slope} vs {}",
+                l.max_slope
+            );
         }
     }
 
@@ -1296,8 +1426,25 @@ mod tests {
     #[test]
     fn checker_hand_worked_one_joint() {
         let cfg = one_joint_cfg();
-        let bounds = RobotBounds { mass_min: 1.0, mass_max: 2.0, coriolis: 0.5, viscous: Vector::<1>::new(0.1) };
-        let r = check(&cfg, &bounds, Gravity::Model(&Pendulum(2.0), GridSpec { torus: 361, uniform: 4001, near_zero: 200 })).unwrap();
+        let bounds = RobotBounds {
+            mass_min: 1.0,
+            mass_max: 2.0,
+            coriolis: 0.5,
+            viscous: Vector::<1>::new(0.1),
+        };
+        let r = check(
+            &cfg,
+            &bounds,
+            Gravity::Model(
+                &Pendulum(2.0),
+                GridSpec {
+                    torus: 361,
+                    uniform: 4001,
+                    near_zero: 200,
+                },
+            ),
+        )
+        .unwrap();
         assert!((r.c0 - 2.5).abs() < 1e-12);
         assert!((r.c20.rhs - 0.025).abs() < 1e-12 && r.c20.lhs == 0.1 && r.c20.holds());
         assert!((r.c21.lhs - 2.0).abs() < 1e-12 && (r.c21.rhs - 0.02).abs() < 1e-12);
@@ -1313,7 +1460,12 @@ mod tests {
         // lambda = 0.05 breaks (20) only: 0.05 * 2.5 = 0.125 > 0.1
         let mut bad = cfg;
         bad.lambda = 0.05;
-        let r = check(&bad, &bounds, Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT)).unwrap();
+        let r = check(
+            &bad,
+            &bounds,
+            Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT),
+        )
+        .unwrap();
         assert!(!r.c20.holds() && r.c21.holds() && r.c22.holds() && r.c24.holds());
         assert!(!r.certified());
         // Kp = 1, q_d = 0 (hanging): (24) is min over x > 1 of x + 2 sin x, at x = 4 pi/3:
@@ -1321,13 +1473,23 @@ mod tests {
         // around the bottom... (g(1 - cos x) >= 0).
         let mut weak = cfg;
         weak.kp[0] = 1.0;
-        let r = check(&weak, &bounds, Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT)).unwrap();
+        let r = check(
+            &weak,
+            &bounds,
+            Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT),
+        )
+        .unwrap();
         let want = 4.0 * core::f64::consts::PI / 3.0 - 3f64.sqrt();
         assert!((r.c24.lhs - want).abs() < 2e-3, "{:?}", r.c24);
         assert!(r.c24.holds() && r.c23.holds());
         // Kp = 0.5: min of 0.5 x + 2 sin x at cos x = -1/4, sin x < 0: 0.295 < 2, fails.
         weak.kp[0] = 0.5;
-        let r = check(&weak, &bounds, Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT)).unwrap();
+        let r = check(
+            &weak,
+            &bounds,
+            Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT),
+        )
+        .unwrap();
         let x = 2.0 * core::f64::consts::PI - (-0.25f64).acos();
         let want = 0.5 * x + 2.0 * x.sin();
         assert!((r.c24.lhs - want).abs() < 2e-3, "{:?} vs {want}", r.c24);
@@ -1335,22 +1497,47 @@ mod tests {
         // q_d = pi/2 (horizontal, G_d = 2): U - U_d - x G_d = 2 sin x - 2x, with x^2/8 it is
         // negative at x = 4, so (23) fails; a larger Kp = 40 repairs both.
         weak.setpoint[0] = core::f64::consts::FRAC_PI_2;
-        let r = check(&weak, &bounds, Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT)).unwrap();
+        let r = check(
+            &weak,
+            &bounds,
+            Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT),
+        )
+        .unwrap();
         assert!(!r.c23.holds(), "{:?}", r.c23);
         weak.kp[0] = 40.0;
-        let r = check(&weak, &bounds, Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT)).unwrap();
+        let r = check(
+            &weak,
+            &bounds,
+            Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT),
+        )
+        .unwrap();
         assert!(r.c23.holds() && r.c24.holds(), "{r:?}");
     }
 
     #[test]
     fn property4_bounds_are_conservative() {
         let cfg = one_joint_cfg();
-        let bounds = RobotBounds { mass_min: 1.0, mass_max: 2.0, coriolis: 0.5, viscous: Vector::<1>::new(0.1) };
+        let bounds = RobotBounds {
+            mass_min: 1.0,
+            mass_max: 2.0,
+            coriolis: 0.5,
+            viscous: Vector::<1>::new(0.1),
+        };
         // Property 4 for g sin: U - U_d - x G_d + 1/2 kg x^2 = g(1 - cos x) + kg x^2/2 >= a0 x^2 with kg = 2g/... take kg = g, a0 = ...
         // g(1-cos x) >= 0, so kg = 2 a0 works for any a0: pick a0 = 1, kg = 2.
-        let g = GravityBounds { kg: Vector::<1>::new(2.0), a0: 1.0, lipschitz: 2.0, spread: 4.0 };
+        let g = GravityBounds {
+            kg: Vector::<1>::new(2.0),
+            a0: 1.0,
+            lipschitz: 2.0,
+            spread: 4.0,
+        };
         let a = check(&cfg, &bounds, Gravity::Bounds(g)).unwrap();
-        let b = check(&cfg, &bounds, Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT)).unwrap();
+        let b = check(
+            &cfg,
+            &bounds,
+            Gravity::Model(&Pendulum(2.0), GridSpec::DEFAULT),
+        )
+        .unwrap();
         assert!(a.c24.lhs <= b.c24.lhs && a.c23.lhs <= b.c23.lhs);
         // (23): (1 + 10 - 1)/rho^2 with rho = 1 -> 10; (24): 40 - L_s, L_s = sup min(2r, 4)/s(r) = 4 at r >= 2... = 4
         assert!((a.c23.lhs - 10.0).abs() < 1e-12);
@@ -1359,7 +1546,12 @@ mod tests {
 
     #[test]
     fn designer_certifies_the_pendulum() {
-        let bounds = RobotBounds { mass_min: 1.0, mass_max: 2.0, coriolis: 0.5, viscous: Vector::<1>::new(0.1) };
+        let bounds = RobotBounds {
+            mass_min: 1.0,
+            mass_max: 2.0,
+            coriolis: 0.5,
+            viscous: Vector::<1>::new(0.1),
+        };
         let mut w = Wishes::new(Vector::<1>::new(0.5), Vector::<1>::new(2.0));
         w.stiffness = Some(Vector::<1>::new(100.0));
         let d = design(&bounds, &Pendulum(2.0), &w).unwrap();

@@ -15,9 +15,10 @@
 //! [`design_for_settling`] wraps the core designer and verifies the settling time by simulation.
 
 use crate::arm::{ArmParams, TwoLinkArm};
-use crate::closed_loop::{simulate, SimResult, SimSettings};
+use crate::closed_loop::{simulate, ClosedLoop, SimResult, SimSettings};
 use crate::error::SimError;
 use crate::plant::Plant;
+use crate::robot::PlantState;
 use crate::{ActuatorConfig, Matrix, SensorConfig, Vector};
 use nalgebra::DMatrix;
 use ofpid_core::conditions::{
@@ -319,6 +320,90 @@ pub fn design_for_settling<P: Plant<N> + Clone, const N: usize>(
         best = Some(out);
     }
     Ok(best.expect("at least one iteration"))
+}
+
+/// Outcome of one closed-loop run from an arbitrary initial state ([`convergence_run`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConvergenceRun<const N: usize> {
+    /// Initial positions (rad) and velocities (rad/s).
+    pub initial: PlantState<N>,
+    /// `|q - q_d| < tol` on every joint from `settle` on, up to the end of the run.
+    pub converged: bool,
+    /// Time after which `max_i |q_i - q_d,i| < tol` held for the rest of the run (s).
+    pub settle: Option<f64>,
+    /// Largest `|q_i - q_d,i|` at the end of the run (rad).
+    pub final_error: f64,
+    /// Where the run ended (s): the horizon, or earlier at rest at the equilibrium.
+    pub stopped_at: f64,
+    /// Largest commanded `|tau_i|` (N m).
+    pub peak_torque: f64,
+}
+
+/// Runs `cfg` on `plant` from `initial` (the regulator's filter starts from the first
+/// measurement, `v(0) = 0`) for at most `horizon` seconds with RK4 substep `substep`, without
+/// storing a trace. It stops early once the robot is at rest at the equilibrium, i.e.
+/// `|dq| < tol/10`, `|q'| < tol/10` rad/s and `|tau - G(q)| < 1e-3 (1 + |G(q)|)` N m on every
+/// joint: there the linearisation's exponential stability keeps it within `tol`.
+pub fn convergence_run<P: Plant<N>, const N: usize>(
+    cfg: &RegulatorConfig<N>,
+    plant: P,
+    initial: PlantState<N>,
+    horizon: f64,
+    substep: f64,
+    tol: f64,
+) -> Result<ConvergenceRun<N>, SimError> {
+    let settings = SimSettings {
+        duration: horizon,
+        initial_q: initial.q,
+        initial_dq: initial.dq,
+        substep,
+    };
+    let mut cl = ClosedLoop::from_config(
+        cfg,
+        plant,
+        &SensorConfig::default(),
+        &ActuatorConfig::default(),
+        &settings,
+    )?;
+    let samples = (horizon / cl.period()).round() as usize;
+    let mut last_out = Some(0.0);
+    let mut peak: f64 = 0.0;
+    let mut err: f64 = f64::INFINITY;
+    let mut t_end = 0.0;
+    for _ in 0..=samples {
+        let x = cl.step()?;
+        let e = x.error().abs().max();
+        err = e;
+        t_end = x.t;
+        peak = peak.max(x.tau.abs().max());
+        if !(e < tol) {
+            last_out = if e.is_finite() {
+                Some(x.t + cl.period())
+            } else {
+                None
+            };
+            if !e.is_finite() || x.dq.abs().max() > 1e4 {
+                break;
+            }
+            continue;
+        }
+        if e < 0.1 * tol && x.dq.abs().max() < 0.1 * tol {
+            let g = cl.robot().plant().gravity(&x.q);
+            let resid = (x.tau - g).abs().max();
+            if resid < 1e-3 * (1.0 + g.abs().max()) {
+                break;
+            }
+        }
+    }
+    let converged = err < tol && last_out.is_some();
+    Ok(ConvergenceRun {
+        initial,
+        converged,
+        settle: if converged { last_out } else { None },
+        final_error: err,
+        stopped_at: t_end,
+        peak_torque: peak,
+    })
 }
 
 /// The paper's arm without Coulomb friction (the model of the proof).
