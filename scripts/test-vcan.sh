@@ -26,7 +26,7 @@ bash scripts/vcan-vm.sh --setup
 
 cargo build --release -p ofpid-cli --quiet
 export OFPID_BIN=$repo/target/release/ofpid
-export CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER="$repo/scripts/vcan-vm.sh --ifaces vcan0,vcan1,vcan2,vcan3 --"
+export CARGO_TARGET_X86_64_UNKNOWN_LINUX_GNU_RUNNER="$repo/scripts/vcan-vm.sh --ifaces vcan0,vcan1,vcan2,vcan3,vcan4,vcan5 --"
 # one guest per test binary; the tests inside a binary use distinct interfaces
 if [ $# -gt 0 ]; then sel=("$@"); else sel=(--test 'vcan_*'); fi
 cargo test --release -p ofpid-can --features vcan_tests "${sel[@]}"

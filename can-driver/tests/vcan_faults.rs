@@ -273,3 +273,43 @@ fn bus_off_error_frame_is_reported() {
         .iter()
         .any(|(_, _, id, _)| *id == 0x2000_0040));
 }
+
+/// Heartbeat consumption: the virtual drives produce a heartbeat every 100 ms; a consumer
+/// time of 2 s is met for the whole run, one of 30 ms is not and stops the drives.
+#[test]
+fn heartbeat_consumer_time() {
+    let setup = example();
+    let ok = std::thread::spawn({
+        let mut setup = setup.clone();
+        move || {
+            let iface = "vcan4";
+            require_can(iface);
+            setup
+                .can
+                .joints
+                .iter_mut()
+                .for_each(|j| j.heartbeat_timeout = Some(2.0));
+            let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
+            let run = drive(&setup, iface, true, Some(1.0), &scratch("hb-ok"));
+            vd.finish();
+            run
+        }
+    });
+    let iface = "vcan5";
+    require_can(iface);
+    let mut short = setup.clone();
+    short.can.joints[1].heartbeat_timeout = Some(0.03);
+    let vd = Virtual::start(&short, iface, FaultPlan::default(), false);
+    let run = drive(&short, iface, true, Some(10.0), &scratch("hb-lost"));
+    vd.finish();
+    assert_eq!(run.outcome, Outcome::HeartbeatLost { joint: 1 });
+    assert!(
+        run.summary
+            .events
+            .iter()
+            .any(|e| e.contains("joint 2: heartbeat lost")),
+        "{:?}",
+        run.summary.events
+    );
+    assert_eq!(ok.join().unwrap().outcome, Outcome::Completed);
+}
