@@ -251,8 +251,8 @@ fn table(c: &Conditions, cfg: &RegulatorConfig<2>) -> String {
     );
     let _ = writeln!(
         s,
-        "{:<15} {:>12} {:>4} {:>12} {:>12} {:>7}  {}",
-        "condition", "left", "", "right", "margin", "verdict", "reading"
+        "{:<15} {:>12} {:>4} {:>12} {:>12} {:>7}  reading",
+        "condition", "left", "", "right", "margin", "verdict"
     );
     for row in c.rows() {
         let op = if row.strict { ">" } else { ">=" };
@@ -398,7 +398,7 @@ fn design(a: &DesignArgs) -> anyhow::Result<()> {
             .context("design")?;
         let m = &r.sim.metrics;
         let sim = r.settle.map(|t| (t, [m.peak_torque[0], m.peak_torque[1]]));
-        if r.settle.is_none_or(|t| t > settle * 1.02) {
+        if !matches!(r.settle, Some(t) if t <= settle * 1.02) {
             eprintln!(
                 "warning: the simulated settling time {:?} s misses the target {settle} s",
                 r.settle

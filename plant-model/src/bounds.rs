@@ -376,7 +376,7 @@ pub fn convergence_run<P: Plant<N>, const N: usize>(
         err = e;
         t_end = x.t;
         peak = peak.max(x.tau.abs().max());
-        if !(e < tol) {
+        if e.is_nan() || e >= tol {
             last_out = if e.is_finite() {
                 Some(x.t + cl.period())
             } else {
