@@ -1,0 +1,75 @@
+//! A closed-loop sample (sensor, regulator, actuator with delay, robot with stiction events)
+//! and a bare `RobotSim::advance` allocate nothing: checked with a counting global allocator
+//! (this test binary only), counting on the test's own thread so that the harness's threads
+//! cannot disturb the count.
+
+use ofpid_core::RegulatorConfig;
+use ofpid_plant::{
+    ActuatorConfig, ArmParams, ClosedLoop, PlantState, RobotSim, SensorConfig, SimSettings,
+    TwoLinkArm, Vector,
+};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+        // SAFETY: forwarded unchanged to the system allocator.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System.alloc` with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn closed_loop_steps_do_not_allocate() {
+    let actuator = ActuatorConfig {
+        torque_step: Some(Vector::<2>::new(0.1, 0.01)),
+        torque_limit: None,
+        delay_samples: 1,
+    };
+    let sensor = SensorConfig {
+        noise: 0.01,
+        counts_per_rev: Some(4096.0),
+        ..Default::default()
+    };
+    let mut cl = ClosedLoop::from_config(
+        &RegulatorConfig::paper(),
+        TwoLinkArm::paper(),
+        &sensor,
+        &actuator,
+        &SimSettings::default(),
+    )
+    .unwrap();
+    let mut robot = RobotSim::new(
+        TwoLinkArm::new(ArmParams::paper()).unwrap(),
+        PlantState::default(),
+    )
+    .unwrap();
+    let before = allocations();
+    // 1.5 s: the transient, joints coming to rest and sticking (events), noise.
+    for _ in 0..1500 {
+        cl.step().unwrap();
+    }
+    robot.set_brake(true);
+    robot.advance(&Vector::<2>::new(50.0, 5.0), 1e-3).unwrap();
+    robot.set_brake(false);
+    robot.advance(&Vector::<2>::new(50.0, 5.0), 1e-3).unwrap();
+    assert_eq!(allocations() - before, 0);
+    assert!(cl.robot().q()[0] > 0.5, "the loop really ran");
+}
