@@ -1,17 +1,79 @@
 //! End to end through an independent importer, the `fmi` crate (rust-fmi): both packed FMUs
-//! co-simulated by a zero-delay master with communication step T match the in-process
-//! closed loop (`ofpid_plant::simulate`, what `ofpid simulate` runs), and an FMU state
-//! serialised mid-run and deserialised into fresh instances continues identically.
-
-mod common;
+//! (built by `cargo xtask fmu`) co-simulated by a zero-delay master with communication step T
+//! match the in-process `ofpid simulate --csv` trajectory, and an FMU state serialised
+//! mid-run and deserialised into fresh instances continues identically.
 
 use fmi::fmi2::import::Fmi2Import;
 use fmi::fmi2::instance::{CoSimulation, Common, InstanceCS};
 use fmi::traits::{FmiImport, FmiInstance, FmiStatus};
-use ofpid_core::RegulatorConfig;
-use ofpid_plant::{simulate, ActuatorConfig, SensorConfig, SimSettings, TwoLinkArm};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
 
 const T: f64 = 1e-3;
+
+/// `target/fmu`, built once per test process by `cargo xtask fmu` (or `OFPID_FMU_DIR`).
+fn fmu_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        if let Some(d) = std::env::var_os("OFPID_FMU_DIR") {
+            return PathBuf::from(d);
+        }
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .parent()
+            .unwrap()
+            .to_path_buf();
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let status = Command::new(cargo)
+            .current_dir(&root)
+            .args(["run", "--quiet", "-p", "xtask", "--", "fmu"])
+            .status()
+            .expect("run cargo xtask fmu");
+        assert!(status.success(), "cargo xtask fmu failed");
+        std::env::var_os("CARGO_TARGET_DIR")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| root.join("target"))
+            .join("fmu")
+    })
+}
+
+/// A row of `ofpid simulate --csv`: t, q1, q2, tau1, tau2.
+fn reference(noise: f64) -> Vec<Row> {
+    let dir = ofpid_tests::scratch_dir(&format!("fmu-cosim-{noise}"));
+    let csv = dir.join("ref.csv");
+    let out = Command::new(ofpid_tests::ofpid_bin())
+        .args([
+            "simulate",
+            "--preset",
+            "paper",
+            "--noise",
+            &noise.to_string(),
+            "--seed",
+            "1",
+            "--duration",
+            "2",
+        ])
+        .arg("--csv")
+        .arg(&csv)
+        .arg("--out-dir")
+        .arg(&dir)
+        .output()
+        .expect("run ofpid simulate");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("t,q1,q2,tau1,tau2"));
+    lines
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').take(5).map(|x| x.parse().unwrap()).collect();
+            (v[0], [v[1], v[2]], [v[3], v[4]])
+        })
+        .collect()
+}
 
 struct Fmu {
     import: Fmi2Import,
@@ -19,7 +81,7 @@ struct Fmu {
 
 impl Fmu {
     fn load(id: &str) -> Fmu {
-        let path = common::fmu_dir().join(format!("{id}.fmu"));
+        let path = fmu_dir().join(format!("{id}.fmu"));
         Fmu {
             import: fmi::import::from_path(&path)
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display())),
@@ -105,33 +167,16 @@ impl Loop {
 fn fmi_crate_cosimulation_matches_the_in_process_trajectory() {
     let (c, a) = (Fmu::load("OfpidController"), Fmu::load("OfpidArm2"));
     for noise in [0.0, 0.01] {
-        let reference = simulate(
-            &RegulatorConfig::paper(),
-            TwoLinkArm::paper(),
-            &SensorConfig {
-                noise,
-                seed: 1,
-                ..SensorConfig::default()
-            },
-            &ActuatorConfig::default(),
-            // 1 s: the reference runs unoptimised in `cargo test` (FMPy covers 2 s).
-            &SimSettings {
-                duration: 1.0,
-                ..SimSettings::default()
-            },
-        )
-        .unwrap()
-        .trace
-        .samples;
-        assert_eq!(reference.len(), 1001);
+        let reference = reference(noise);
+        assert_eq!(reference.len(), 2001);
         let mut cosim = Loop::new(&c, &a, noise, "ref");
         let rows = cosim.run(0, reference.len());
         let mut worst = (0.0f64, 0.0f64);
         for (row, s) in rows.iter().zip(&reference) {
-            assert!((row.0 - s.t).abs() < 1e-12);
+            assert!((row.0 - s.0).abs() < 1e-12);
             for j in 0..2 {
-                worst.0 = worst.0.max((row.1[j] - s.q[j]).abs());
-                worst.1 = worst.1.max((row.2[j] - s.tau[j]).abs());
+                worst.0 = worst.0.max((row.1[j] - s.1[j]).abs());
+                worst.1 = worst.1.max((row.2[j] - s.2[j]).abs());
             }
         }
         assert!(
