@@ -506,4 +506,26 @@ mod tests {
         assert!(c.certified(), "{c:?}");
         assert!(d.config.lambda < b.bounds.viscous.min() / c.c0);
     }
+
+    #[test]
+    fn convergence_run_converges_and_does_not_depend_on_the_substep() {
+        let arm = paper_arm_without_coulomb();
+        let cfg = RegulatorConfig::paper();
+        let x0 = PlantState {
+            q: Vector::<2>::new(2.0, -1.0),
+            dq: Vector::<2>::new(5.0, -5.0),
+        };
+        let a = convergence_run(&cfg, arm, x0, 30.0, 1e-3, 1e-3).unwrap();
+        let b = convergence_run(&cfg, arm, x0, 30.0, 1e-4, 1e-3).unwrap();
+        assert!(a.converged && b.converged, "{a:?} {b:?}");
+        let (ta, tb) = (a.settle.unwrap(), b.settle.unwrap());
+        assert!((ta - tb).abs() <= 0.01, "{ta} vs {tb}");
+        assert!(a.stopped_at < 30.0 && a.final_error < 1e-4, "{a:?}");
+        // A regulator too weak to hold the arm (Kp + Ki = 1 against 40 N m of gravity) does not.
+        let mut weak = cfg;
+        weak.kp = Vector::<2>::new(0.5, 0.5);
+        weak.ki = Vector::<2>::new(0.5, 0.5);
+        let c = convergence_run(&weak, arm, x0, 5.0, 1e-3, 1e-3).unwrap();
+        assert!(!c.converged && c.settle.is_none());
+    }
 }
