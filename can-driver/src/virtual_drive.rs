@@ -31,6 +31,16 @@ use crate::config::JointSetup;
 use crate::rt::{monotonic_ns, sleep_until};
 use crate::transport::Transport;
 
+/// Scheduling for a virtual drive in real-time mode: SCHED_FIFO just below the driver's
+/// priority (a real drive has its own CPU; here it shares the host's), no pinning, no mlockall.
+pub fn realtime_settings(driver: &crate::config::RealtimeConfig) -> crate::config::RealtimeConfig {
+    crate::config::RealtimeConfig {
+        priority: driver.priority.map(|p| (p - 1).max(1)),
+        cpu: None,
+        lock_memory: false,
+    }
+}
+
 /// Live fault switches per joint, shared with tests or a CLI.
 #[derive(Debug)]
 pub struct FaultControl<const N: usize> {

@@ -103,6 +103,11 @@ pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
             "lock-step"
         }
     );
+    if args.realtime {
+        for w in ofpid_can::rt::apply(&ofpid_can::virtual_drive::realtime_settings(&can.realtime)) {
+            eprintln!("ofpid virtual-drive: warning: {w}");
+        }
+    }
     vd.run(stop)?;
     eprintln!(
         "ofpid virtual-drive: stopped after {} SYNCs, running time {:.3} s",

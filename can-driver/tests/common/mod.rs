@@ -105,7 +105,13 @@ impl Virtual {
         let control = vd.control();
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
-        let handle = std::thread::spawn(move || vd.run(&s));
+        let rt = ofpid_can::virtual_drive::realtime_settings(&setup.can.realtime);
+        let handle = std::thread::spawn(move || {
+            if realtime {
+                ofpid_can::rt::apply(&rt);
+            }
+            vd.run(&s)
+        });
         Virtual {
             stop,
             control,
