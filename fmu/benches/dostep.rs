@@ -3,6 +3,7 @@
 //!
 //! - `direct Regulator::step`: the in-process regulator, one sample;
 //! - `fmi2DoStep (one sample)`: one `fmi2DoStep(t, T)` through the importer;
+//! - `fmi2SetReal q`, `fmi2GetReal tau`: the exchange calls alone;
 //! - `fmi2SetReal q + fmi2GetReal tau + fmi2DoStep`: what a master does per sample.
 
 #![allow(missing_docs)]
@@ -50,6 +51,15 @@ fn bench(c: &mut Criterion) {
         })
     });
     let mut tau = [0.0; 2];
+    g.bench_function("fmi2SetReal q (2 values)", |b| {
+        b.iter(|| inst.set_real(&q_vr, black_box(q.as_slice())).unwrap())
+    });
+    g.bench_function("fmi2GetReal tau (2 values)", |b| {
+        b.iter(|| {
+            inst.get_real(&tau_vr, &mut tau).unwrap();
+            black_box(tau)
+        })
+    });
     g.bench_function("fmi2SetReal q + fmi2GetReal tau + fmi2DoStep", |b| {
         b.iter(|| {
             inst.set_real(&q_vr, black_box(q.as_slice())).unwrap();

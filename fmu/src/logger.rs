@@ -53,7 +53,7 @@ impl Category {
             }
             Category::StatusError => "Calls that return fmi2Error, with the reason (always logged)",
             Category::StatusFatal => "Calls that return fmi2Fatal, with the reason (always logged)",
-            Category::Calls => "Every FMI function call with its arguments",
+            Category::Calls => "Every FMI function call, with the instance state",
             Category::All => "All messages of all categories",
         }
     }
