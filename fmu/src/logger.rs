@@ -18,7 +18,7 @@ pub enum Category {
     StatusError,
     /// Calls that returned `fmi2Fatal`, e.g. a caught panic (always logged).
     StatusFatal,
-    /// Every FMI call with its arguments.
+    /// Every FMI call, with the instance state.
     Calls,
     /// Everything; enabling it enables all categories.
     All,
