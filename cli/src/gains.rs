@@ -39,6 +39,8 @@ enum GainsCommand {
     Design(DesignArgs),
     /// Random initial states on the arm without Coulomb friction: do they all converge?
     Montecarlo(MonteCarloArgs),
+    /// Certified gains for a range of stiffnesses: simulated settling time against peak torque.
+    Tradeoff(TradeoffArgs),
 }
 
 /// Where the gains and the arm come from.
@@ -176,6 +178,26 @@ struct MonteCarloArgs {
     require_all: bool,
 }
 
+#[derive(Debug, Args)]
+struct TradeoffArgs {
+    /// Configuration to start from (arm, setpoint, start, sampling period) [default: preset paper].
+    #[arg(long, value_name = "FILE.toml")]
+    config: Option<PathBuf>,
+    /// Joint-1 stiffnesses Kp + Ki to try [N m/rad] (joint 2 keeps 155 or what (24) forces).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "155,500,1000,1500,2000,2500,3000"
+    )]
+    stiffness: Vec<f64>,
+    /// Simulated time per case [s].
+    #[arg(long, default_value_t = 120.0)]
+    duration: f64,
+    /// RK4 substep [s] (default: the configuration's).
+    #[arg(long)]
+    substep: Option<f64>,
+}
+
 fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     let v: Vec<f64> = s
         .split(',')
@@ -193,6 +215,7 @@ pub fn run(args: &GainsArgs) -> anyhow::Result<()> {
         GainsCommand::Check(a) => check(a),
         GainsCommand::Design(a) => design(a),
         GainsCommand::Montecarlo(a) => montecarlo(a),
+        GainsCommand::Tradeoff(a) => tradeoff(a),
     }
 }
 
@@ -246,7 +269,7 @@ fn table(c: &Conditions, cfg: &RegulatorConfig<2>) -> String {
     );
     let _ = writeln!(
         s,
-        "(23)/(24) for q_d = [{:.4}, {:.4}] rad over all dq (grid + analytic tail; a' and a are lower bounds)",
+        "(23)/(24) for q_d = [{:.4}, {:.4}] rad over all dq (grid + analytic tail; a' and a are lower bounds up to the grid's resolution)",
         cfg.setpoint[0], cfg.setpoint[1]
     );
     let _ = writeln!(
@@ -295,6 +318,16 @@ fn check(a: &CheckArgs) -> anyhow::Result<()> {
     );
     print!("{}", fmt_bounds(&b, &cfg.plant));
     print!("{}", table(&c, k));
+    if cfg.plant.coulomb {
+        println!("note: the proof leaves out the Coulomb friction of [plant]; the conditions are for the arm without it");
+    }
+    if k.torque_limit.is_some() || cfg.actuator.torque_limit.is_some() {
+        println!("note: the proof assumes no torque clamping; the configured torque limit is not covered");
+    }
+    println!(
+        "note: the proof is in continuous time; sampling at T = {} s is not covered",
+        k.sample_period
+    );
     Ok(())
 }
 
@@ -325,6 +358,20 @@ fn design_toml(base: &Config, d: &Design<2>, simulated: Option<(f64, [f64; 2])>)
         c.lambda,
         c.lambda / d.conditions.lambda_max,
         d.conditions.lambda_max
+    );
+    let s0 = c.delta.powf(c.alpha - 1.0);
+    let _ = writeln!(
+        out,
+        "# Plainly: (20) forces a tiny lambda, so the integral removes the gravity offset G(q_d)/(Kp+Ki) with a time"
+    );
+    let _ = writeln!(
+        out,
+        "# constant of at least 1/(lambda s'(0)) = {:.1} s; settling fast needs Kp + Ki near |G(q_d)|/0.01 rad instead,",
+        1.0 / (c.lambda * s0)
+    );
+    let _ = writeln!(
+        out,
+        "# with the peak torque below. `ofpid gains tradeoff` tabulates the choice."
     );
     for j in 0..2 {
         let _ = writeln!(
@@ -528,5 +575,92 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
             a.horizon
         );
     }
+    Ok(())
+}
+
+fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
+    let base = match &a.config {
+        Some(p) => Config::load(p)?,
+        None => Preset::Paper.config(),
+    };
+    if a.stiffness.is_empty() || a.stiffness.iter().any(|k| !(k.is_finite() && *k > 0.0)) {
+        bail!("--stiffness: want positive numbers, got {:?}", a.stiffness);
+    }
+    let arm = arm_of(&base.plant)?;
+    let w0 = wishes_of(&base);
+    let mut settings = base.simulation;
+    settings.duration = a.duration;
+    if let Some(h) = a.substep {
+        settings.substep = h;
+    }
+    println!(
+        "ofpid gains tradeoff: certified gains for q_d = [{:.4}, {:.4}] rad from q0 = [{:.4}, {:.4}] rad, {} s simulated on [plant] (Coulomb friction {})",
+        w0.setpoint[0],
+        w0.setpoint[1],
+        w0.initial_q[0],
+        w0.initial_q[1],
+        a.duration,
+        if base.plant.coulomb { "on" } else { "off" }
+    );
+    let bar = ProgressBar::new(a.stiffness.len() as u64);
+    let rows: Vec<anyhow::Result<String>> = a
+        .stiffness
+        .par_iter()
+        .map(|&k1| {
+            let mut w = w0;
+            w.stiffness = Some(Vector::<2>::new(k1, 155.0));
+            let (_, d) =
+                bounds::design_plant(&arm, &w, 91).map_err(|e| anyhow::anyhow!("design: {e}"))?;
+            let r = ofpid_plant::simulate(
+                &d.config,
+                arm,
+                &ofpid_plant::SensorConfig::default(),
+                &ofpid_plant::ActuatorConfig::default(),
+                &settings,
+            )
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+            let m = &r.metrics;
+            let t = |x: Option<f64>| x.map_or("never".to_string(), |t| format!("{t:.2}"));
+            let c = &d.config;
+            bar.inc(1);
+            Ok(format!(
+                "{:>8.0} {:>8.0} {:>8.1} {:>8.1} {:>9.0} {:>9.0} {:>8} {:>8} {:>8} {:>8} {:>5}",
+                c.kp[0] + c.ki[0],
+                c.kp[1] + c.ki[1],
+                c.kp[0],
+                c.kp[1],
+                m.peak_torque[0],
+                m.peak_torque[1],
+                t(m.settling_10mrad[0]),
+                t(m.settling_10mrad[1]),
+                t(m.settling_1mrad[0]),
+                t(m.settling_1mrad[1]),
+                if d.conditions.certified() {
+                    "yes"
+                } else {
+                    "NO"
+                }
+            ))
+        })
+        .collect();
+    bar.finish_and_clear();
+    println!(
+        "{:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>5}",
+        "K1",
+        "K2",
+        "Kp1",
+        "Kp2",
+        "peak1 Nm",
+        "peak2 Nm",
+        "ts1 10m",
+        "ts2 10m",
+        "ts1 1m",
+        "ts2 1m",
+        "cert"
+    );
+    for r in rows {
+        println!("{}", r?);
+    }
+    println!("(K = Kp + Ki in N m/rad; ts = settling time in s to 0.01 / 0.001 rad; lambda is fixed by (20))");
     Ok(())
 }
