@@ -310,12 +310,12 @@ unsafe fn slice_mut<'a, T>(
 
 /// `fmi2GetTypesPlatform`.
 pub fn get_types_platform() -> *const c_char {
-    c"default".as_ptr()
+    guard(c"default".as_ptr(), || c"default".as_ptr())
 }
 
 /// `fmi2GetVersion`.
 pub fn get_version() -> *const c_char {
-    c"2.0".as_ptr()
+    guard(c"2.0".as_ptr(), || c"2.0".as_ptr())
 }
 
 /// The GUID this build of model `M` answers to.
