@@ -303,9 +303,10 @@ impl<T: Transport, const N: usize> Driver<T, N> {
     }
 
     fn start_node(&mut self, j: usize) {
-        for f in self.drives[j].start_frames::<CanFrame>() {
+        let drive = self.drives[j];
+        drive.start_frames::<CanFrame>(&mut |f| {
             self.send(&f);
-        }
+        });
         self.event(Event::NmtStart { joint: j });
     }
 

@@ -66,9 +66,9 @@ pub enum DriveCommand {
 pub trait DriveProtocol {
     /// The 11-bit CAN IDs this drive sends; the driver admits only these (and error frames).
     fn receive_ids(&self) -> Vec<u16>;
-    /// Frames that put the drive into cyclic operation (e.g. NMT start), sent at start and
-    /// again while the drive does not answer.
-    fn start_frames<F: Frame>(&self) -> Vec<F>;
+    /// Passes `send` the frames that put the drive into cyclic operation (e.g. NMT start),
+    /// sent at start and again while the drive does not answer. No heap allocation.
+    fn start_frames<F: Frame>(&self, send: &mut dyn FnMut(F));
     /// Decodes a received frame, updating the drive's state; `None` if it is not this
     /// drive's.
     fn on_frame<F: Frame>(&mut self, frame: &F) -> Option<DriveEvent>;
@@ -139,8 +139,8 @@ impl DriveProtocol for Cia402Drive {
         ]
     }
 
-    fn start_frames<F: Frame>(&self) -> Vec<F> {
-        vec![NmtCommand::Start.encode(self.setup.node_id)]
+    fn start_frames<F: Frame>(&self, send: &mut dyn FnMut(F)) {
+        send(NmtCommand::Start.encode(self.setup.node_id));
     }
 
     fn on_frame<F: Frame>(&mut self, frame: &F) -> Option<DriveEvent> {
@@ -290,7 +290,8 @@ mod tests {
         // a short TPDO is not feedback
         assert_eq!(d.on_frame(&frame(0x181, &[0x37, 0x02])), None);
         assert_eq!(d.receive_ids(), vec![0x181, 0x081, 0x701]);
-        let start: Vec<CanFrame> = d.start_frames();
+        let mut start: Vec<CanFrame> = Vec::new();
+        d.start_frames(&mut |f| start.push(f));
         assert_eq!(start[0].data(), &[0x01, 0x01]);
     }
 }

@@ -1,6 +1,7 @@
 //! The control cycle does no heap allocation: a counting global allocator, armed on the
-//! control thread only, around 1000 running cycles of the driver against the virtual drive
-//! over vcan (real sockets, real telemetry channel and writer thread).
+//! control thread only, around every cycle of a driver run (starting, 1010 running cycles,
+//! stopping) against the virtual drive over vcan (real sockets, real telemetry channel and
+//! writer thread).
 #![cfg(feature = "vcan_tests")]
 
 mod common;
@@ -83,16 +84,13 @@ fn the_cycle_does_not_allocate() {
         next += settings.period_ns;
         assert_eq!(d.cycle(monotonic_ns(), false, false), None);
     };
-    while d.samples() < 10 {
-        cycle(&mut d);
-    }
+    // armed from the first cycle: NMT start, enabling, then 1000 running cycles
     ARMED.with(|a| a.set(true));
-    for _ in 0..1000 {
+    while d.samples() < 1010 {
         cycle(&mut d);
     }
     ARMED.with(|a| a.set(false));
     let n = ALLOCATIONS.load(Ordering::Relaxed);
-    assert_eq!(d.samples(), 1010, "every armed cycle was a running one");
     // then a stop request: the stopping cycles do not allocate either
     ARMED.with(|a| a.set(true));
     let mut outcome = None;
@@ -106,7 +104,10 @@ fn the_cycle_does_not_allocate() {
     drop(d);
     writer.join().unwrap().unwrap();
     vd.finish();
-    assert_eq!(n, 0, "{n} heap allocations in 1000 running cycles");
+    assert_eq!(
+        n, 0,
+        "{n} heap allocations in the starting and the first 1010 running cycles"
+    );
     assert_eq!(m, 0, "{m} heap allocations while stopping");
     assert_eq!(outcome, Some(ofpid_can::driver::Outcome::Stopped));
 }
