@@ -26,10 +26,10 @@ pub struct CanConfig {
     /// Cycles in a row without a joint's feedback before the watchdog stops the drives.
     #[serde(default = "default_watchdog_cycles")]
     pub watchdog_cycles: u32,
-    /// Lock-step mode: how long one cycle waits for feedback before it counts as missing [s].
+    /// Lock-step mode: how long one cycle waits for feedback before it counts as missing (s).
     #[serde(default = "default_lockstep_timeout")]
     pub lockstep_timeout: f64,
-    /// How long the drives may take to reach "Operation enabled" at start [s].
+    /// How long the drives may take to reach "Operation enabled" at start (s).
     #[serde(default = "default_startup_timeout")]
     pub startup_timeout: f64,
     /// Restart the interface after bus-off (needs CAP_NET_ADMIN and a real controller).
@@ -68,7 +68,7 @@ impl Default for RealtimeConfig {
     }
 }
 
-/// `[[can.joints]]`: one CiA 402 drive in cyclic synchronous torque mode.
+/// `[`[can.joints]`]`: one CiA 402 drive in cyclic synchronous torque mode.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct JointConfig {
@@ -79,7 +79,7 @@ pub struct JointConfig {
     /// Gear ratio: motor revolutions per joint revolution (> 0).
     #[serde(default = "default_gear_ratio")]
     pub gear_ratio: f64,
-    /// Motor rated torque, object 0x6076 [N m]; target torque 0x6071 is in per mille of it.
+    /// Motor rated torque, object 0x6076 (N m); target torque 0x6071 is in per mille of it.
     pub rated_torque: f64,
     /// COB-ID of the RPDO carrying controlword and target torque (default RPDO1 0x200 + node).
     #[serde(default)]
@@ -93,7 +93,7 @@ pub struct JointConfig {
     /// TPDO mapping in CiA 301 format 0xIIIISSLL (default statusword, position actual).
     #[serde(default = "default_tpdo_mapping")]
     pub tpdo_mapping: Vec<u32>,
-    /// Heartbeat consumer time [s]: the drive counts as lost when no heartbeat arrives for this
+    /// Heartbeat consumer time (s): the drive counts as lost when no heartbeat arrives for this
     /// long. None = heartbeats are logged but not required.
     #[serde(default)]
     pub heartbeat_timeout: Option<f64>,
@@ -159,7 +159,7 @@ pub struct JointSetup {
     pub tpdo: PdoLayout,
     /// Counts / per-mille scaling.
     pub scaling: JointScaling,
-    /// Heartbeat consumer time [s].
+    /// Heartbeat consumer time (s).
     pub heartbeat_timeout: Option<f64>,
 }
 

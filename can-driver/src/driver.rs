@@ -36,13 +36,13 @@ use crate::transport::Transport;
 /// Timing and safety settings of the loop, resolved from the config.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DriverSettings {
-    /// Cycle period [ns] (the regulator's sample period).
+    /// Cycle period (ns) (the regulator's sample period).
     pub period_ns: u64,
     /// Wait for each cycle's feedback (with `lockstep_timeout_ns`) instead of a deadline.
     pub lockstep: bool,
-    /// Feedback deadline after SYNC in real-time mode [ns].
+    /// Feedback deadline after SYNC in real-time mode (ns).
     pub feedback_deadline_ns: u64,
-    /// Feedback wait in lock-step mode [ns].
+    /// Feedback wait in lock-step mode (ns).
     pub lockstep_timeout_ns: u64,
     /// Cycles without feedback before the watchdog trips.
     pub watchdog_cycles: u32,
@@ -57,8 +57,8 @@ pub struct DriverSettings {
 }
 
 impl DriverSettings {
-    /// From the `[can]` section, the sample period [s], the lock-step flag and an optional
-    /// running duration [s] (samples at 0, T, ..., duration, as `ofpid simulate` writes them).
+    /// From the `[can]` section, the sample period (s), the lock-step flag and an optional
+    /// running duration (s) (samples at 0, T, ..., duration, as `ofpid simulate` writes them).
     pub fn new(
         can: &CanConfig,
         period: f64,

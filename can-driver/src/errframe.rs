@@ -9,13 +9,13 @@
 pub mod class {
     /// TX timeout (by netdevice driver).
     pub const TX_TIMEOUT: u32 = 0x001;
-    /// Lost arbitration (data[0] = bit).
+    /// Lost arbitration (`data[0]` = bit).
     pub const LOST_ARBITRATION: u32 = 0x002;
-    /// Controller problems (data[1]).
+    /// Controller problems (`data[1]`).
     pub const CONTROLLER: u32 = 0x004;
-    /// Protocol violations (data[2], data[3]).
+    /// Protocol violations (`data[2]`, `data[3]`).
     pub const PROTOCOL: u32 = 0x008;
-    /// Transceiver status (data[4]).
+    /// Transceiver status (`data[4]`).
     pub const TRANSCEIVER: u32 = 0x010;
     /// No ACK on transmission.
     pub const NO_ACK: u32 = 0x020;
@@ -25,11 +25,11 @@ pub mod class {
     pub const BUS_ERROR: u32 = 0x080;
     /// Controller restarted.
     pub const RESTARTED: u32 = 0x100;
-    /// TX/RX error counters in data[6], data[7].
+    /// TX/RX error counters in `data[6]`, `data[7]`.
     pub const COUNTERS: u32 = 0x200;
 }
 
-/// Controller status bits (data[1] with [`class::CONTROLLER`]).
+/// Controller status bits (`data[1]` with [`class::CONTROLLER`]).
 pub mod controller {
     /// RX buffer overflow.
     pub const RX_OVERFLOW: u8 = 0x01;
@@ -52,7 +52,7 @@ pub mod controller {
 pub struct BusError {
     /// Raw error class bits.
     pub class: u32,
-    /// Raw controller status byte (data[1]).
+    /// Raw controller status byte (`data[1]`).
     pub controller: u8,
     /// TX error counter, if reported.
     pub tx_errors: Option<u8>,

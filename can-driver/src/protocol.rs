@@ -18,11 +18,11 @@ use crate::config::JointSetup;
 /// What one received frame told about a drive.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum DriveEvent {
-    /// Cyclic feedback: joint position [rad], with the raw value and drive status word.
+    /// Cyclic feedback: joint position (rad), with the raw value and drive status word.
     Feedback {
-        /// Joint position [rad].
+        /// Joint position (rad).
         position: f64,
-        /// Raw position actual [counts].
+        /// Raw position actual (counts).
         counts: i32,
         /// Raw statusword (0 where the protocol has none).
         status: u16,
@@ -56,7 +56,7 @@ pub enum DriveStatus {
 pub enum DriveCommand {
     /// Walk the power state machine towards "enabled", with zero torque.
     Enable,
-    /// Apply this joint torque [N m] (zero if the drive is not enabled).
+    /// Apply this joint torque (N m) (zero if the drive is not enabled).
     Torque(f64),
     /// Zero torque and leave the enabled state.
     Disable,
@@ -73,7 +73,7 @@ pub trait DriveProtocol {
     /// drive's.
     fn on_frame<F: Frame>(&mut self, frame: &F) -> Option<DriveEvent>;
     /// The frame to send this cycle for `command`, and the torque it carries after the
-    /// drive's quantisation [N m]. No heap allocation.
+    /// drive's quantisation (N m). No heap allocation.
     fn command<F: Frame>(&mut self, command: DriveCommand) -> (F, f64);
     /// Current power state.
     fn status(&self) -> DriveStatus;

@@ -20,13 +20,13 @@ fn gettime(clock: libc::clockid_t) -> libc::timespec {
     ts
 }
 
-/// CLOCK_MONOTONIC now [ns]. vDSO call: no system call, no allocation.
+/// CLOCK_MONOTONIC now (ns). vDSO call: no system call, no allocation.
 pub fn monotonic_ns() -> u64 {
     let ts = gettime(libc::CLOCK_MONOTONIC);
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// CLOCK_REALTIME now [ns since the Unix epoch], for candump-style log timestamps.
+/// CLOCK_REALTIME now (ns since the Unix epoch), for candump-style log timestamps.
 pub fn realtime_ns() -> u64 {
     let ts = gettime(libc::CLOCK_REALTIME);
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64

@@ -12,15 +12,15 @@
 /// Scaling of one joint.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct JointScaling {
-    /// Encoder counts per joint radian [1/rad].
+    /// Encoder counts per joint radian (1/rad).
     pub counts_per_rad: f64,
-    /// Joint torque of one per mille of rated torque [N m].
+    /// Joint torque of one per mille of rated torque (N m).
     pub nm_per_permille: f64,
 }
 
 impl JointScaling {
     /// From encoder counts per motor revolution, the gear ratio (motor turns per joint turn)
-    /// and the motor's rated torque (object 0x6076) [N m].
+    /// and the motor's rated torque (object 0x6076) (N m).
     pub fn new(counts_per_rev: u32, gear_ratio: f64, rated_torque: f64) -> JointScaling {
         JointScaling {
             counts_per_rad: counts_per_rev as f64 * gear_ratio / core::f64::consts::TAU,
@@ -28,31 +28,31 @@ impl JointScaling {
         }
     }
 
-    /// Joint position [rad] of a position actual value [counts].
+    /// Joint position (rad) of a position actual value (counts).
     pub fn counts_to_rad(&self, counts: i32) -> f64 {
         counts as f64 / self.counts_per_rad
     }
 
-    /// Position actual value [counts] nearest to a joint position [rad] (saturating at the
+    /// Position actual value (counts) nearest to a joint position (rad) (saturating at the
     /// i32 range).
     pub fn rad_to_counts(&self, q: f64) -> i32 {
         nan_to_zero((q * self.counts_per_rad).round()).clamp(i32::MIN as f64, i32::MAX as f64)
             as i32
     }
 
-    /// Target torque [per mille of rated] nearest to a joint torque [N m] (saturating at the
+    /// Target torque (per mille of rated) nearest to a joint torque (N m) (saturating at the
     /// i16 range).
     pub fn torque_to_permille(&self, tau: f64) -> i16 {
         nan_to_zero((tau / self.nm_per_permille).round()).clamp(i16::MIN as f64, i16::MAX as f64)
             as i16
     }
 
-    /// Joint torque [N m] of a target torque [per mille of rated].
+    /// Joint torque (N m) of a target torque (per mille of rated).
     pub fn permille_to_torque(&self, permille: i16) -> f64 {
         permille as f64 * self.nm_per_permille
     }
 
-    /// Largest joint torque the i16 target torque can carry [N m].
+    /// Largest joint torque the i16 target torque can carry (N m).
     pub fn max_torque(&self) -> f64 {
         i16::MAX as f64 * self.nm_per_permille
     }

@@ -34,15 +34,15 @@ pub enum Direction {
 pub struct CycleRecord<const N: usize> {
     /// Running sample index (`None` while starting or stopping: not a CSV row).
     pub k: Option<u64>,
-    /// Time of the sample `k T` [s].
+    /// Time of the sample `k T` (s).
     pub t: f64,
-    /// Measured joint positions [rad].
+    /// Measured joint positions (rad).
     pub q: [f64; N],
-    /// Commanded joint torques [N m] (after the torque limit, before quantisation).
+    /// Commanded joint torques (N m) (after the torque limit, before quantisation).
     pub tau: [f64; N],
-    /// Time since the previous cycle started [ns] (0 for the first).
+    /// Time since the previous cycle started (ns) (0 for the first).
     pub period_ns: u64,
-    /// SYNC sent to the last joint's feedback [ns]; `None` if some feedback was missing.
+    /// SYNC sent to the last joint's feedback (ns); `None` if some feedback was missing.
     pub latency_ns: Option<u64>,
     /// The cycle started later than its deadline allows (real-time mode only).
     pub late: bool,
@@ -137,7 +137,7 @@ pub enum Event {
 pub enum Record<const N: usize> {
     /// A frame sent or received, at CLOCK_REALTIME `wall_ns`.
     Frame {
-        /// wall-clock time [ns since epoch]
+        /// wall-clock time (ns since epoch)
         wall_ns: u64,
         /// sent or received
         dir: Direction,
@@ -197,7 +197,7 @@ pub struct TelemetryOptions {
     pub log: Option<PathBuf>,
     /// CSV of the control cycles.
     pub csv: Option<PathBuf>,
-    /// Nominal period [s] (for jitter).
+    /// Nominal period (s) (for jitter).
     pub period: f64,
     /// Print events on stderr as they come.
     pub print_events: bool,
@@ -205,21 +205,21 @@ pub struct TelemetryOptions {
     pub restart_on_bus_off: bool,
 }
 
-/// p50 / p99 / max of a set of durations [s].
+/// p50 / p99 / max of a set of durations (s).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Stats {
     /// Number of values.
     pub count: usize,
-    /// Median [s].
+    /// Median (s).
     pub p50: f64,
-    /// 99th percentile [s].
+    /// 99th percentile (s).
     pub p99: f64,
-    /// Maximum [s].
+    /// Maximum (s).
     pub max: f64,
 }
 
 impl Stats {
-    /// Statistics of `values` (sorted in place) [s].
+    /// Statistics of `values` (sorted in place) (s).
     pub fn of(values: &mut [f64]) -> Stats {
         if values.is_empty() {
             return Stats::default();
@@ -242,9 +242,9 @@ pub struct Summary {
     pub cycles: u64,
     /// Running cycles (CSV rows).
     pub samples: u64,
-    /// |period - T| [s].
+    /// |period - T| (s).
     pub jitter: Stats,
-    /// SYNC to last feedback [s].
+    /// SYNC to last feedback (s).
     pub latency: Stats,
     /// Cycles whose start was late (real-time mode).
     pub late_cycles: u64,

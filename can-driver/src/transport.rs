@@ -26,7 +26,7 @@ pub trait Transport {
 #[derive(Debug)]
 pub struct SocketTransport {
     socket: CanSocket,
-    /// How long a send may retry a full queue [ns].
+    /// How long a send may retry a full queue (ns).
     pub send_retry_ns: u64,
 }
 

@@ -70,13 +70,13 @@ impl<const N: usize> Default for FaultControl<N> {
 pub struct FaultPlan {
     /// Joint the plan applies to (0-based).
     pub joint: usize,
-    /// Stop replying from this time on [s].
+    /// Stop replying from this time on (s).
     pub silent_after: Option<f64>,
-    /// Enter Fault at this time [s].
+    /// Enter Fault at this time (s).
     pub fault_at: Option<f64>,
     /// Fraction of TPDOs dropped from t = 0 (0..=1).
     pub drop_fraction: f64,
-    /// TPDO delay after SYNC [us].
+    /// TPDO delay after SYNC (us).
     pub late_us: u64,
 }
 
@@ -105,13 +105,13 @@ pub struct VirtualDrive<P, T, const N: usize> {
     syncs: u64,
 }
 
-/// Heartbeat producer time [ns].
+/// Heartbeat producer time (ns).
 const HEARTBEAT_NS: u64 = 100_000_000;
 
 impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
     /// Drives `joints` over `transport` (which must receive NMT, SYNC and the RPDOs:
     /// [`VirtualDrive::receive_ids`]) for `robot` measured by `sensor`, with cycle `period`
-    /// [s]. The robot starts braked.
+    /// (s). The robot starts braked.
     pub fn new(
         transport: T,
         joints: &[JointSetup],

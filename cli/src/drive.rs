@@ -15,13 +15,13 @@ use crate::config::Config;
 /// Arguments of `ofpid drive`.
 #[derive(Debug, Args)]
 pub struct DriveArgs {
-    /// CAN interface [default: [can] iface].
+    /// CAN interface [default: `[can]` iface].
     #[arg(long, value_name = "IFACE")]
     pub iface: Option<String>,
-    /// Configuration file with a [can] section (see examples/arm2-cia402.toml).
+    /// Configuration file with a `[can]` section (see examples/arm2-cia402.toml).
     #[arg(long, value_name = "FILE.toml")]
     pub config: PathBuf,
-    /// Running time from t = 0 [s] (until Ctrl-C without it).
+    /// Running time from t = 0 (s) (until Ctrl-C without it).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
     /// CSV of t,q1,q2,tau1,tau2 per cycle.

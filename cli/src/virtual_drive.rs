@@ -14,10 +14,10 @@ use crate::config::Config;
 /// Arguments of `ofpid virtual-drive`.
 #[derive(Debug, Args)]
 pub struct VirtualDriveArgs {
-    /// CAN interface [default: [can] iface].
+    /// CAN interface [default: `[can]` iface].
     #[arg(long, value_name = "IFACE")]
     pub iface: Option<String>,
-    /// Configuration file with a [can] section (the same one `ofpid drive` uses).
+    /// Configuration file with a `[can]` section (the same one `ofpid drive` uses).
     #[arg(long, value_name = "FILE.toml")]
     pub config: PathBuf,
     /// Advance the arm with the wall clock instead of one period per SYNC.
@@ -26,10 +26,10 @@ pub struct VirtualDriveArgs {
     /// Joint the fault options apply to (1-based).
     #[arg(long, value_name = "J", default_value_t = 1)]
     pub fault_joint: usize,
-    /// Stop replying (no TPDO, no heartbeat) from this running time on [s].
+    /// Stop replying (no TPDO, no heartbeat) from this running time on (s).
     #[arg(long, value_name = "S")]
     pub fault_silent_after: Option<f64>,
-    /// Enter Fault (with EMCY 0x2310) at this running time [s].
+    /// Enter Fault (with EMCY 0x2310) at this running time (s).
     #[arg(long, value_name = "S")]
     pub fault_at: Option<f64>,
     /// Drop this fraction of TPDOs (0..=1).
