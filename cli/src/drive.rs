@@ -15,7 +15,7 @@ use crate::config::Config;
 /// Arguments of `ofpid drive`.
 #[derive(Debug, Args)]
 pub struct DriveArgs {
-    /// CAN interface [default: `[can]` iface].
+    /// CAN interface (default: `iface` in the `[can]` section).
     #[arg(long, value_name = "IFACE")]
     pub iface: Option<String>,
     /// Configuration file with a `[can]` section (see examples/arm2-cia402.toml).

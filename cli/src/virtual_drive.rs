@@ -14,7 +14,7 @@ use crate::config::Config;
 /// Arguments of `ofpid virtual-drive`.
 #[derive(Debug, Args)]
 pub struct VirtualDriveArgs {
-    /// CAN interface [default: `[can]` iface].
+    /// CAN interface (default: `iface` in the `[can]` section).
     #[arg(long, value_name = "IFACE")]
     pub iface: Option<String>,
     /// Configuration file with a `[can]` section (the same one `ofpid drive` uses).
