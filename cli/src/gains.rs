@@ -446,10 +446,21 @@ fn design(a: &DesignArgs) -> anyhow::Result<()> {
         let m = &r.sim.metrics;
         let sim = r.settle.map(|t| (t, [m.peak_torque[0], m.peak_torque[1]]));
         if !matches!(r.settle, Some(t) if t <= settle * 1.02) {
-            eprintln!(
-                "warning: the simulated settling time {:?} s misses the target {settle} s",
-                r.settle
+            let got = r.settle.map_or_else(
+                || {
+                    format!(
+                        "not within the simulated {} s",
+                        r.sim.trace.samples.last().map_or(0.0, |x| x.t)
+                    )
+                },
+                |t| format!("{t:.2} s"),
             );
+            let why = if r.design.stiffness_by.contains(&Binding::TorqueLimit) {
+                " because the torque limit caps the stiffness (see `ofpid gains tradeoff`)"
+            } else {
+                ""
+            };
+            eprintln!("warning: settling to 0.01 rad: {got}, target {settle} s missed{why}");
         }
         design_toml(&base, &r.design, sim)
     } else {
