@@ -78,6 +78,8 @@ pub struct FaultPlan {
     pub drop_fraction: f64,
     /// TPDO delay after SYNC (us).
     pub late_us: u64,
+    /// Running-time window `[from, until)` (s) in which `late_us` applies; `None` = always.
+    pub late_window: Option<(f64, f64)>,
 }
 
 /// The emulated drives of one bus with the simulated robot.
@@ -320,7 +322,13 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
             if t.is_some() {
                 self.control.drop_per_mille[p.joint]
                     .store((p.drop_fraction * 1000.0).round() as u32, Ordering::Relaxed);
-                self.control.late_us[p.joint].store(p.late_us, Ordering::Relaxed);
+            }
+            if let Some(t) = t {
+                let late = p
+                    .late_window
+                    .map_or(true, |(a, b)| t >= a - 1e-12 && t < b - 1e-12);
+                self.control.late_us[p.joint]
+                    .store(if late { p.late_us } else { 0 }, Ordering::Relaxed);
             }
         }
         // 1. take over the RPDO received since the last SYNC

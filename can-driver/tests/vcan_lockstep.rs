@@ -175,23 +175,21 @@ fn cli_drive_and_virtual_drive_reproduce_ofpid_simulate() {
     assert!(log.iter().filter(|(_, _, id, _)| *id == 0x080).count() >= bus.len());
 }
 
-/// A reply later than the period changes nothing in lock-step but the wall time.
+/// A 100 ms stall of the replies (5 cycles from t = 0.1 s) changes nothing in lock-step but
+/// the wall time.
 #[test]
-fn late_replies_do_not_change_the_lockstep_trajectory() {
+fn a_100_ms_stall_does_not_change_the_lockstep_trajectory() {
     let iface = "vcan2";
     require_can(iface);
     let setup = example();
     let dir = scratch("late");
-    let vd = Virtual::start(
-        &setup,
-        iface,
-        FaultPlan {
-            joint: 1,
-            late_us: 3_000,
-            ..Default::default()
-        },
-        false,
-    );
+    let plan = FaultPlan {
+        joint: 1,
+        late_us: 100_000,
+        late_window: Some((0.1, 0.105)),
+        ..Default::default()
+    };
+    let vd = Virtual::start(&setup, iface, plan, false);
     let run = drive(&setup, iface, true, Some(0.3), &dir);
     vd.finish();
     assert_eq!(run.outcome, Outcome::Completed);

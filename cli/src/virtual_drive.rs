@@ -65,6 +65,7 @@ pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
         fault_at: args.fault_at,
         drop_fraction: args.fault_drop,
         late_us: args.fault_late_us,
+        late_window: None,
     };
     let Some(iface) = args.iface.clone().or_else(|| can.iface.clone()) else {
         bail!("no CAN interface: give --iface or [can] iface");
