@@ -186,3 +186,50 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(a: &[&str]) -> Vec<String> {
+        a.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn parses_joints_out_and_debug() {
+        let o = parse(&args(&["--joints", "6", "--out", "x", "--debug"])).unwrap();
+        assert_eq!(
+            (o.joints, o.out, o.release),
+            (6, Some(PathBuf::from("x")), false)
+        );
+        let o = parse(&[]).unwrap();
+        assert_eq!((o.joints, o.out, o.release), (2, None, true));
+        assert!(parse(&args(&["--joints", "0"]))
+            .unwrap_err()
+            .contains("out of range"));
+        assert!(parse(&args(&["--joints", "two"]))
+            .unwrap_err()
+            .contains("'two' is not a number"));
+        assert!(parse(&args(&["--joints"]))
+            .unwrap_err()
+            .contains("needs a value"));
+        assert!(parse(&args(&["--bogus"]))
+            .unwrap_err()
+            .contains("unknown argument '--bogus'"));
+    }
+
+    #[test]
+    fn atomic_write_replaces_the_file() {
+        let dir = std::env::temp_dir().join(format!("xtask-test-{}", std::process::id()));
+        let f = dir.join("a/b.txt");
+        write_atomic(&f, b"one").unwrap();
+        write_atomic(&f, b"two").unwrap();
+        assert_eq!(std::fs::read(&f).unwrap(), b"two");
+        assert_eq!(
+            std::fs::read_dir(f.parent().unwrap()).unwrap().count(),
+            1,
+            "no temporary left"
+        );
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}
