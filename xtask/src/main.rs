@@ -19,6 +19,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 
+#[derive(Debug)]
 struct Options {
     joints: usize,
     out: Option<PathBuf>,
