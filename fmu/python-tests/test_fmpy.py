@@ -2,6 +2,7 @@
 arm by independent masters: a hand-written FMU2Slave loop (zero delay, against
 `ofpid simulate`), FMPy's SSP runner and OSP libcosim (fixed-step, one-step delay)."""
 
+import json
 import math
 import os
 import shutil
@@ -300,3 +301,60 @@ def test_variable_communication_steps_keep_the_sample_clock(controller_fmu):
     finally:
         a.close()
         b.close()
+
+
+RESUME = r"""
+import json, sys
+sys.path.insert(0, {here!r})
+import numpy as np
+from test_fmpy import Slave, Q, QM, TAU, T
+ctrl_fmu, arm_fmu, ctrl_file, arm_file = sys.argv[1:5]
+ctrl, arm = Slave(ctrl_fmu, "controller-b"), Slave(arm_fmu, "arm-b")
+for s, f in ((ctrl, ctrl_file), (arm, arm_file)):
+    state = s.fmu.deSerializeFMUstate(open(f, "rb").read())
+    s.fmu.setFMUstate(state)
+    s.fmu.freeFMUstate(state)
+rows = []
+for k in range(400, 900):
+    qm = arm.get(*QM)
+    ctrl.set(Q, qm)
+    tau = ctrl.get(*TAU)
+    arm.set(TAU, tau)
+    ctrl.fmu.doStep(k * T, T)
+    arm.fmu.doStep(k * T, T)
+    rows.append(list(arm.get(*Q)) + list(tau))
+print(json.dumps(rows))
+"""
+
+
+def test_fmu_state_saved_in_one_process_restores_in_another(controller_fmu, arm_fmu, tmp_path):
+    ctrl = Slave(controller_fmu, "controller-a")
+    arm = Slave(arm_fmu, "arm-a", {"noise": 0.01, "seed": 7})
+    rows = []
+    try:
+        for k in range(900):
+            if k == 400:
+                for s, name in ((ctrl, "ctrl.state"), (arm, "arm.state")):
+                    state = s.fmu.getFMUstate()
+                    (tmp_path / name).write_bytes(s.fmu.serializeFMUstate(state))
+                    s.fmu.freeFMUstate(state)
+            qm = arm.get(*QM)
+            ctrl.set(Q, qm)
+            tau = ctrl.get(*TAU)
+            arm.set(TAU, tau)
+            ctrl.fmu.doStep(k * T, T)
+            arm.fmu.doStep(k * T, T)
+            if k >= 400:
+                rows.append(list(arm.get(*Q)) + list(tau))
+    finally:
+        ctrl.close()
+        arm.close()
+    here = str(Path(__file__).resolve().parent)
+    script = tmp_path / "resume.py"
+    script.write_text(RESUME.format(here=here))
+    run = subprocess.run([sys.executable, str(script), controller_fmu, arm_fmu,
+                          str(tmp_path / "ctrl.state"), str(tmp_path / "arm.state")],
+                         capture_output=True, text=True, cwd=here)
+    assert run.returncode == 0, run.stderr
+    resumed = json.loads(run.stdout.strip().splitlines()[-1])
+    assert resumed == rows, "the other process continues bit for bit"
