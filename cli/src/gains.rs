@@ -441,8 +441,12 @@ fn design(a: &DesignArgs) -> anyhow::Result<()> {
         if !(settle.is_finite() && settle > 0.0) {
             bail!("--settle: must be finite and > 0, got {settle}");
         }
-        let r = bounds::design_for_settling(&arm, &w, settle, &base.simulation, 91)
-            .context("design")?;
+        let spinner = ProgressBar::new_spinner();
+        spinner.set_message("designing: grid search for Kp, simulating the nominal move");
+        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+        let r = bounds::design_for_settling(&arm, &w, settle, &base.simulation, 91);
+        spinner.finish_and_clear();
+        let r = r.context("design")?;
         let m = &r.sim.metrics;
         let sim = r.settle.map(|t| (t, [m.peak_torque[0], m.peak_torque[1]]));
         if !matches!(r.settle, Some(t) if t <= settle * 1.02) {
