@@ -150,6 +150,20 @@ impl Plant<2> for TwoLinkArm {
         Vector::<2>::new(-ts * (2.0 * dq[0] + dq[1]) * dq[1], ts * dq[0] * dq[0])
     }
 
+    fn mass_and_bias(&self, q: &Vector<2>, dq: &Vector<2>) -> (Matrix<2>, Vector<2>) {
+        let p = &self.p;
+        let (s2, c2) = q[1].sin_cos();
+        let m12 = p.theta3 + p.theta2 * c2;
+        let m = Matrix::<2>::new(p.theta1 + 2.0 * p.theta2 * c2, m12, m12, p.theta3);
+        let ts = p.theta2 * s2;
+        let g2 = p.theta5 * (q[0] + q[1]).sin();
+        let bias = Vector::<2>::new(
+            -ts * (2.0 * dq[0] + dq[1]) * dq[1] + p.theta6 * dq[0] + p.theta4 * q[0].sin() + g2,
+            ts * dq[0] * dq[0] + p.theta7 * dq[1] + g2,
+        );
+        (m, bias)
+    }
+
     fn gravity(&self, q: &Vector<2>) -> Vector<2> {
         let g2 = self.p.theta5 * (q[0] + q[1]).sin();
         Vector::<2>::new(self.p.theta4 * q[0].sin() + g2, g2)
@@ -227,6 +241,18 @@ mod tests {
             Matrix::<2>::new(-2.0 * p.theta2 * s2, -p.theta2 * s2, -p.theta2 * s2, 0.0) * dq[1];
         let n = m_dot - 2.0 * arm.coriolis_matrix(&q, &dq);
         assert!((n + n.transpose()).norm() < 1e-14);
+    }
+
+    #[test]
+    fn mass_and_bias_equals_its_parts() {
+        let arm = TwoLinkArm::paper();
+        let (q, dq) = (Vector::<2>::new(0.3, -1.1), Vector::<2>::new(0.7, -2.3));
+        let (m, bias) = arm.mass_and_bias(&q, &dq);
+        let parts = arm.coriolis_torque(&q, &dq)
+            + arm.viscous_friction().component_mul(&dq)
+            + arm.gravity(&q);
+        assert!((m - arm.mass_matrix(&q)).norm() < 1e-15);
+        assert!((bias - parts).norm() < 1e-13, "{bias:?} vs {parts:?}");
     }
 
     #[test]

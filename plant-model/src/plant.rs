@@ -64,6 +64,16 @@ pub trait Plant<const N: usize> {
         self.coriolis_matrix(q, dq) * dq
     }
 
+    /// `M(q)` (kg m^2) and the bias torque `C(q, q') q' + D q' + G(q)` (N m) in one call: what
+    /// the integrator evaluates at every RK4 stage. Override to share work such as
+    /// trigonometry between the terms.
+    fn mass_and_bias(&self, q: &Vector<N>, dq: &Vector<N>) -> (Matrix<N>, Vector<N>) {
+        let bias = self.coriolis_torque(q, dq)
+            + self.viscous_friction().component_mul(dq)
+            + self.gravity(q);
+        (self.mass_matrix(q), bias)
+    }
+
     /// Kinetic energy `q'^T M(q) q' / 2` (J).
     fn kinetic_energy(&self, q: &Vector<N>, dq: &Vector<N>) -> f64 {
         0.5 * dq.dot(&(self.mass_matrix(q) * dq))
@@ -96,5 +106,8 @@ impl<const N: usize, P: Plant<N> + ?Sized> Plant<N> for &P {
     }
     fn coriolis_torque(&self, q: &Vector<N>, dq: &Vector<N>) -> Vector<N> {
         (**self).coriolis_torque(q, dq)
+    }
+    fn mass_and_bias(&self, q: &Vector<N>, dq: &Vector<N>) -> (Matrix<N>, Vector<N>) {
+        (**self).mass_and_bias(q, dq)
     }
 }

@@ -228,10 +228,8 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
         tau: &Vector<N>,
         modes: &[Mode; N],
     ) -> (Vector<N>, Vector<N>) {
-        let p = &self.plant;
-        let m = p.mass_matrix(q);
-        let mut r =
-            tau - p.coriolis_torque(q, dq) - p.viscous_friction().component_mul(dq) - p.gravity(q);
+        let (m, bias) = self.plant.mass_and_bias(q, dq);
+        let mut r = tau - bias;
         // Reduced system: stuck rows/columns replaced by the identity (q''_i = 0); it stays
         // symmetric positive definite (blocks M_FF and I).
         let mut a = m;
