@@ -46,8 +46,9 @@ pub struct DriverSettings {
     pub lockstep_timeout_ns: u64,
     /// Cycles without feedback before the watchdog trips.
     pub watchdog_cycles: u32,
-    /// Cycles the drives may take to become enabled.
-    pub startup_cycles: u64,
+    /// Time the drives may take to become enabled (ns, wall clock: lock-step cycles may be
+    /// long).
+    pub startup_ns: u64,
     /// Running samples to do (`None` = until stopped).
     pub samples: Option<u64>,
     /// COB-ID of SYNC.
@@ -80,7 +81,7 @@ impl DriverSettings {
             feedback_deadline_ns: ns(period * can.feedback_deadline),
             lockstep_timeout_ns: ns(can.lockstep_timeout),
             watchdog_cycles: can.watchdog_cycles,
-            startup_cycles: (can.startup_timeout / period).ceil() as u64,
+            startup_ns: ns(can.startup_timeout),
             samples: duration.map(|d| (d / period).round() as u64 + 1),
             sync_id: can.sync_id,
             stop_cycles: can.watchdog_cycles.max(20),
@@ -131,6 +132,9 @@ impl Outcome {
     }
 }
 
+/// NMT start is repeated this often to drives that have not answered (ns).
+const NMT_RETRY_NS: u64 = 500_000_000;
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Phase {
     Starting,
@@ -158,6 +162,8 @@ pub struct Driver<T: Transport, const N: usize> {
     tau: Vector<N>,
     last_start_ns: u64,
     running_since_ns: u64,
+    first_start_ns: u64,
+    last_nmt_ns: u64,
     // this cycle's feedback
     fresh: [bool; N],
     q: [f64; N],
@@ -199,6 +205,8 @@ impl<T: Transport, const N: usize> Driver<T, N> {
             tau: Vector::zeros(),
             last_start_ns: 0,
             running_since_ns: 0,
+            first_start_ns: 0,
+            last_nmt_ns: 0,
             fresh: [false; N],
             q: [0.0; N],
         })
@@ -357,12 +365,15 @@ impl<T: Transport, const N: usize> Driver<T, N> {
             return Some(Outcome::Io);
         }
         if self.cycle == 0 {
+            self.first_start_ns = start_ns;
+        }
+        // NMT start at the first cycle, then every 0.5 s to nodes that have not answered
+        if self.phase == Phase::Starting
+            && (self.cycle == 0 || start_ns >= self.last_nmt_ns + NMT_RETRY_NS)
+        {
+            self.last_nmt_ns = start_ns;
             for j in 0..N {
-                self.start_node(j);
-            }
-        } else if self.phase == Phase::Starting && self.cycle % 500 == 0 {
-            for j in 0..N {
-                if !self.seen[j] {
+                if self.cycle == 0 || !self.seen[j] {
                     self.start_node(j);
                 }
             }
@@ -397,7 +408,7 @@ impl<T: Transport, const N: usize> Driver<T, N> {
                 self.phase = Phase::Running;
                 self.running_since_ns = start_ns;
                 self.event(Event::AllEnabled);
-            } else if self.cycle >= self.settings.startup_cycles {
+            } else if start_ns.saturating_sub(self.first_start_ns) >= self.settings.startup_ns {
                 let joint = (0..N)
                     .find(|&j| self.drives[j].status() != DriveStatus::Enabled)
                     .unwrap_or(0);

@@ -221,3 +221,34 @@ fn a_100_ms_stall_does_not_change_the_lockstep_trajectory() {
         }
     }
 }
+
+/// No drive on the bus: NMT start is repeated, then the startup timeout names the joint;
+/// lock-step's long feedback waits do not stretch the timeout (it is wall-clock).
+#[test]
+fn missing_drives_time_out_at_startup() {
+    let iface = "vcan3";
+    require_can(iface);
+    let mut setup = example();
+    setup.can.startup_timeout = 1.2;
+    let dir = scratch("startup");
+    let run = drive(&setup, iface, true, Some(1.0), &dir);
+    assert_eq!(run.outcome, Outcome::StartupTimeout { joint: 0 });
+    assert!(
+        run.summary
+            .events
+            .iter()
+            .any(|e| e.contains("joint 1: not operation enabled within the startup timeout")),
+        "{:?}",
+        run.summary.events
+    );
+    let nmt_starts = read_log(&run.log)
+        .iter()
+        .filter(|(_, _, id, d)| *id == 0x000 && d == &[0x01, 0x01])
+        .count();
+    assert!(
+        nmt_starts >= 2,
+        "NMT start to node 1 sent {nmt_starts} times"
+    );
+    let (_, rows) = read_csv(&run.csv);
+    assert!(rows.is_empty(), "no sample without drives");
+}
