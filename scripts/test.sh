@@ -3,7 +3,10 @@
 #
 # 1. installs the system packages the tests need (scripts/install-deps.sh)
 # 2. checks formatting, lints and the no_std build of the core
-# 3. runs the Rust unit, integration and end-to-end tests (cargo nextest if present, else cargo test)
+# 3. runs the Rust unit, integration and end-to-end tests (cargo test)
+# 4. the FMU tests with outside importers: FMPy validate/simulate, FMU2Slave, SSP, libcosim
+#    (scripts/test-fmu.sh, which makes the .venv)
+# 5. the SocketCAN tests on vcan: natively, or in a user-mode-linux guest (scripts/test-vcan.sh)
 # Each step stops the run on failure; nothing is skipped.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -21,3 +24,11 @@ cargo build -p ofpid-core --no-default-features --quiet
 
 step "Rust tests"
 cargo test --workspace --quiet
+
+step "FMU tests with FMPy and other masters"
+bash scripts/test-fmu.sh
+
+step "SocketCAN tests on vcan"
+bash scripts/test-vcan.sh
+
+step "all test stages passed"
