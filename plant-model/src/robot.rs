@@ -290,7 +290,7 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
                 } else {
                     continue;
                 };
-                if release.map_or(true, |(_, e, _)| excess > e) {
+                if !matches!(release, Some((_, e, _)) if e >= excess) {
                     release = Some((i, excess, f));
                 }
             }
@@ -344,7 +344,7 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
                     && x1.dq[i] * x.dq[i].signum() <= 0.0;
                 if crosses {
                     let hc = self.crossing(&x, tau, &modes, left, i);
-                    if first.map_or(true, |(h0, _)| hc < h0) {
+                    if !matches!(first, Some((h0, _)) if h0 <= hc) {
                         first = Some((hc, i));
                     }
                 }
@@ -413,11 +413,25 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
     }
 }
 
-/// Solves `a x = b` for symmetric positive definite `a` (Cholesky). A matrix that is not
-/// positive definite gives NaN, which [`RobotSim::advance`] reports as divergence.
+/// Solves `a x = b` for symmetric positive definite `a`: closed form for one and two joints,
+/// Cholesky otherwise. A matrix that is not positive definite gives NaN, which
+/// [`RobotSim::advance`] reports as divergence.
+#[inline]
 fn solve_spd<const N: usize>(a: Matrix<N>, b: Vector<N>) -> Vector<N> {
-    match a.cholesky() {
-        Some(ch) => ch.solve(&b),
-        None => Vector::repeat(f64::NAN),
+    let not_pd = || Vector::repeat(f64::NAN);
+    match N {
+        1 if a[(0, 0)] > 0.0 => b / a[(0, 0)],
+        2 => {
+            let (a00, a01, a11) = (a[(0, 0)], a[(0, 1)], a[(1, 1)]);
+            let det = a00 * a11 - a01 * a01;
+            if !(a00 > 0.0 && det > 0.0) {
+                return not_pd();
+            }
+            let mut x = b;
+            x[0] = (a11 * b[0] - a01 * b[1]) / det;
+            x[1] = (a00 * b[1] - a01 * b[0]) / det;
+            x
+        }
+        _ => a.cholesky().map_or_else(not_pd, |ch| ch.solve(&b)),
     }
 }
