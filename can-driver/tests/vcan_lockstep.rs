@@ -6,9 +6,7 @@ mod common;
 
 use common::*;
 use ofpid_can::driver::Outcome;
-use ofpid_can::sim;
 use ofpid_can::virtual_drive::FaultPlan;
-use ofpid_plant::TwoLinkArm;
 
 #[test]
 fn lockstep_reproduces_the_simulation_over_2_s() {
@@ -23,21 +21,7 @@ fn lockstep_reproduces_the_simulation_over_2_s() {
     assert_eq!(run.outcome, Outcome::Completed);
 
     // the same config through ofpid-plant's closed loop with the bus models
-    let period = setup.controller.sample_period;
-    let (sensor, actuator) =
-        sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
-    let settings = ofpid_plant::SimSettings {
-        duration: 2.0,
-        ..setup.simulation
-    };
-    let simulated = ofpid_plant::simulate(
-        &setup.controller,
-        TwoLinkArm::new(setup.plant).unwrap(),
-        &sensor,
-        &actuator,
-        &settings,
-    )
-    .unwrap();
+    let simulated = simulate(&setup, 2.0);
 
     let (header, rows) = read_csv(&run.csv);
     assert_eq!(header[..5], ["t", "q1", "q2", "tau1", "tau2"]);
@@ -193,21 +177,8 @@ fn a_100_ms_stall_does_not_change_the_lockstep_trajectory() {
     let run = drive(&setup, iface, true, Some(0.3), &dir);
     vd.finish();
     assert_eq!(run.outcome, Outcome::Completed);
-    let period = setup.controller.sample_period;
-    let (sensor, actuator) =
-        sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
-    let settings = ofpid_plant::SimSettings {
-        duration: 0.3,
-        ..setup.simulation
-    };
-    let simulated = ofpid_plant::simulate(
-        &setup.controller,
-        TwoLinkArm::new(setup.plant).unwrap(),
-        &sensor,
-        &actuator,
-        &settings,
-    )
-    .unwrap();
+    // the same config through ofpid-plant's closed loop with the bus models
+    let simulated = simulate(&setup, 0.3);
     let (_, rows) = read_csv(&run.csv);
     assert_eq!(rows.len(), simulated.trace.samples.len());
     for (row, s) in rows.iter().zip(&simulated.trace.samples) {

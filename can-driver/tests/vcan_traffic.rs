@@ -11,9 +11,7 @@ use std::sync::Arc;
 
 use common::*;
 use ofpid_can::driver::Outcome;
-use ofpid_can::sim;
 use ofpid_can::virtual_drive::FaultPlan;
-use ofpid_plant::TwoLinkArm;
 use socketcan::{CanSocket, EmbeddedFrame, Socket};
 
 /// Counts the frames on `iface` that are not ofpid's (no kernel filter) until `stop`.
@@ -97,21 +95,8 @@ fn foreign_frames_at_full_rate_do_not_change_the_trajectory() {
         "foreign frame in the driver's log"
     );
     // and the trajectory is the simulation's
-    let period = setup.controller.sample_period;
-    let (sensor, actuator) =
-        sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
-    let settings = ofpid_plant::SimSettings {
-        duration: 1.0,
-        ..setup.simulation
-    };
-    let simulated = ofpid_plant::simulate(
-        &setup.controller,
-        TwoLinkArm::new(setup.plant).unwrap(),
-        &sensor,
-        &actuator,
-        &settings,
-    )
-    .unwrap();
+    // the same config through ofpid-plant's closed loop with the bus models
+    let simulated = simulate(&setup, 1.0);
     let (_, rows) = read_csv(&run.csv);
     assert_eq!(rows.len(), simulated.trace.samples.len());
     for (row, s) in rows.iter().zip(&simulated.trace.samples) {

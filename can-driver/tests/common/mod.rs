@@ -259,3 +259,22 @@ impl Drop for Proc {
         let _ = self.0.wait();
     }
 }
+
+/// `ofpid simulate` of `setup` for `duration` s, through ofpid-plant with the bus models.
+pub fn simulate(setup: &Setup, duration: f64) -> ofpid_plant::SimResult<2> {
+    let period = setup.controller.sample_period;
+    let (sensor, actuator) =
+        sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
+    let settings = SimSettings {
+        duration,
+        ..setup.simulation
+    };
+    ofpid_plant::simulate(
+        &setup.controller,
+        TwoLinkArm::new(setup.plant).unwrap(),
+        &sensor,
+        &actuator,
+        &settings,
+    )
+    .unwrap()
+}
