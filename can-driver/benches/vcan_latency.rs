@@ -1,6 +1,6 @@
 //! Benchmark (not a test; nothing is asserted): over one vcan interface in one run,
-//! 1. a minimal echo: one thread reads a frame on one CAN_RAW socket and writes a reply on
-//!    another, nothing else; a stimulus every period;
+//! 1. a minimal echo: one thread (with the driver's SCHED_FIFO priority) reads a frame on
+//!    one CAN_RAW socket and writes a reply on another, nothing else; a stimulus every period;
 //! 2. the driver in real-time mode (absolute deadlines, no lock-step) against the virtual
 //!    drive in `--realtime` mode.
 //!
@@ -54,7 +54,7 @@ fn us(s: &Stats) -> String {
     )
 }
 
-fn echo_latency(iface: &str, period_ns: u64, n: usize) -> Stats {
+fn echo_latency(iface: &str, period_ns: u64, n: usize, rt: ofpid_can::RealtimeConfig) -> Stats {
     let stop = Arc::new(AtomicBool::new(false));
     let obs = observe(iface, stop.clone());
     let rx = CanSocket::open(iface).unwrap();
@@ -64,6 +64,8 @@ fn echo_latency(iface: &str, period_ns: u64, n: usize) -> Stats {
     let done = Arc::new(AtomicBool::new(false));
     let d = done.clone();
     let echo = std::thread::spawn(move || {
+        // the driver's scheduling (SCHED_FIFO, mlockall), for a like-for-like baseline
+        ofpid_can::rt::apply(&rt);
         let reply = CanFrame::new(StandardId::new(0x201).unwrap(), &[0x0F, 0, 0, 0]).unwrap();
         while !d.load(Ordering::Relaxed) {
             if rx.read_frame().is_ok() {
@@ -121,7 +123,7 @@ fn main() {
     // a benchmark measures the whole run: the watchdog must not end it at the first host stall
     setup.can.watchdog_cycles = 1_000_000;
     let period_ns = (setup.controller.sample_period * 1e9).round() as u64;
-    let echo = echo_latency(iface, period_ns, 2000);
+    let echo = echo_latency(iface, period_ns, 2000, setup.can.realtime.clone());
     let floor = sleep_loop_jitter(period_ns, 2000);
 
     let stop = Arc::new(AtomicBool::new(false));

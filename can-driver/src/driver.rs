@@ -164,6 +164,8 @@ pub struct Driver<T: Transport, const N: usize> {
     running_since_ns: u64,
     first_start_ns: u64,
     last_nmt_ns: u64,
+    /// CLOCK_REALTIME - CLOCK_MONOTONIC at construction: log timestamps from one clock read
+    wall_offset_ns: u64,
     // this cycle's feedback
     fresh: [bool; N],
     q: [f64; N],
@@ -207,6 +209,7 @@ impl<T: Transport, const N: usize> Driver<T, N> {
             running_since_ns: 0,
             first_start_ns: 0,
             last_nmt_ns: 0,
+            wall_offset_ns: realtime_ns().wrapping_sub(monotonic_ns()),
             fresh: [false; N],
             q: [0.0; N],
         })
@@ -246,7 +249,7 @@ impl<T: Transport, const N: usize> Driver<T, N> {
         let ok = self.transport.send(frame).is_ok();
         if ok {
             self.telemetry.emit(Record::Frame {
-                wall_ns: realtime_ns(),
+                wall_ns: monotonic_ns().wrapping_add(self.wall_offset_ns),
                 dir: Direction::Tx,
                 frame: *frame,
             });
@@ -260,7 +263,7 @@ impl<T: Transport, const N: usize> Driver<T, N> {
 
     fn handle(&mut self, frame: &CanFrame, now: u64, current: bool) {
         self.telemetry.emit(Record::Frame {
-            wall_ns: realtime_ns(),
+            wall_ns: now.wrapping_add(self.wall_offset_ns),
             dir: Direction::Rx,
             frame: *frame,
         });
@@ -393,7 +396,8 @@ impl<T: Transport, const N: usize> Driver<T, N> {
             return Some(Outcome::Io);
         }
         let all_fresh = self.fresh.iter().all(|&f| f);
-        let latency_ns = all_fresh.then(|| monotonic_ns() - sync_ns);
+        let feedback_ns = monotonic_ns();
+        let latency_ns = all_fresh.then_some(feedback_ns - sync_ns);
         let mut running_k = None;
 
         if self.phase == Phase::Starting {
@@ -431,7 +435,7 @@ impl<T: Transport, const N: usize> Driver<T, N> {
                     self.missing[j] + 1
                 };
             }
-            let now = monotonic_ns();
+            let now = feedback_ns;
             if stop_requested {
                 self.stop(Outcome::Stopped, Some(Event::StopRequested));
             } else if let Some(j) = (0..N).find(|&j| self.drives[j].status() == DriveStatus::Fault)

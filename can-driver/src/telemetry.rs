@@ -458,9 +458,10 @@ fn write_all<const N: usize>(
                 }
                 if let Event::BusError(e) = event {
                     // at most one restart attempt per second, however many reports arrive
-                    let due = last_restart.map_or(true, |t: std::time::Instant| {
-                        t.elapsed().as_secs_f64() >= 1.0
-                    });
+                    let due = match last_restart {
+                        None => true,
+                        Some(t) => std::time::Instant::elapsed(&t).as_secs_f64() >= 1.0,
+                    };
                     if e.is_bus_off() && opts.restart_on_bus_off && due {
                         last_restart = Some(std::time::Instant::now());
                         let msg = restart_interface(&opts.iface);

@@ -324,9 +324,10 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
                     .store((p.drop_fraction * 1000.0).round() as u32, Ordering::Relaxed);
             }
             if let Some(t) = t {
-                let late = p
-                    .late_window
-                    .map_or(true, |(a, b)| t >= a - 1e-12 && t < b - 1e-12);
+                let late = match p.late_window {
+                    None => true,
+                    Some((a, b)) => t >= a - 1e-12 && t < b - 1e-12,
+                };
                 self.control.late_us[p.joint]
                     .store(if late { p.late_us } else { 0 }, Ordering::Relaxed);
             }
