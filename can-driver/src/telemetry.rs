@@ -268,7 +268,7 @@ impl std::fmt::Display for Summary {
         )?;
         writeln!(
             f,
-            "period jitter |dT|: p50 {:.1} us, p99 {:.1} us, max {:.1} us; late cycles {}",
+            "period jitter |dT|: p50 {:.1} us, p99 {:.1} us, max {:.1} us; missed deadlines: {} late cycle starts",
             us(self.jitter.p50),
             us(self.jitter.p99),
             us(self.jitter.max),
@@ -276,7 +276,7 @@ impl std::fmt::Display for Summary {
         )?;
         write!(
             f,
-            "feedback latency (SYNC -> last TPDO): p50 {:.1} us, p99 {:.1} us, max {:.1} us; cycles with missing feedback {}",
+            "feedback latency (SYNC -> last TPDO): p50 {:.1} us, p99 {:.1} us, max {:.1} us; missed deadlines: {} cycles with feedback missing or after the deadline",
             us(self.latency.p50),
             us(self.latency.p99),
             us(self.latency.max),
