@@ -24,6 +24,29 @@ pub fn bus_models<const N: usize>(
         field: field.into(),
         reason: reason.into(),
     };
+    let c = joints[0].scaling.counts_per_rad;
+    if let Some(j) = joints.iter().position(|j| j.scaling.counts_per_rad != c) {
+        return Err(bad(
+            &format!("can.joints[{j}].counts_per_rev"),
+            "the simulated sensor has one resolution for all joints: counts_per_rev * gear_ratio must be equal",
+        ));
+    }
+    let step = Vector::<N>::from_fn(|j, _| joints[j].scaling.nm_per_permille);
+    let bus_sensor = SensorConfig {
+        counts_per_rad: Some(c),
+        counts_per_rev: None,
+        ..*sensor
+    };
+    let bus_actuator = ActuatorConfig {
+        torque_step: Some(step),
+        torque_limit: None,
+        delay_samples: 1,
+    };
+    // A config written back out (e.g. by `ofpid gains`) carries the bus models already: the
+    // exact same values are accepted, anything else set there is a conflict.
+    if *sensor == bus_sensor && *actuator == bus_actuator {
+        return Ok((bus_sensor, bus_actuator));
+    }
     if sensor.counts_per_rev.is_some() || sensor.counts_per_rad.is_some() {
         return Err(bad(
             "sensor.counts_per_rev",
@@ -48,24 +71,7 @@ pub fn bus_models<const N: usize>(
             "with [can] the driver clamps the torque: use controller.torque_limit",
         ));
     }
-    let c = joints[0].scaling.counts_per_rad;
-    if let Some(j) = joints.iter().position(|j| j.scaling.counts_per_rad != c) {
-        return Err(bad(
-            &format!("can.joints[{j}].counts_per_rev"),
-            "the simulated sensor has one resolution for all joints: counts_per_rev * gear_ratio must be equal",
-        ));
-    }
-    let sensor = SensorConfig {
-        counts_per_rad: Some(c),
-        counts_per_rev: None,
-        ..*sensor
-    };
-    let step = Vector::<N>::from_fn(|j, _| joints[j].scaling.nm_per_permille);
-    let actuator = ActuatorConfig {
-        torque_step: Some(step),
-        torque_limit: None,
-        delay_samples: 1,
-    };
+    let (sensor, actuator) = (bus_sensor, bus_actuator);
     Ok((sensor, actuator))
 }
 
@@ -130,6 +136,30 @@ mod tests {
         assert_eq!(
             act.apply(&Vector::<2>::zeros()),
             Vector::<2>::new(10.0, 1.0)
+        );
+    }
+
+    #[test]
+    fn the_bus_models_themselves_are_accepted_again() {
+        let c = can();
+        let (s, a) = bus_models::<2>(
+            &c,
+            1e-3,
+            &SensorConfig::default(),
+            &ActuatorConfig::default(),
+        )
+        .unwrap();
+        // through TOML and back, as a config written out by a tool
+        let s2: SensorConfig = toml::from_str(&toml::to_string(&s).unwrap()).unwrap();
+        let a2: ActuatorConfig<2> = toml::from_str(&toml::to_string(&a).unwrap()).unwrap();
+        assert_eq!(bus_models::<2>(&c, 1e-3, &s2, &a2).unwrap(), (s, a));
+        let off = SensorConfig {
+            counts_per_rad: Some(s.counts_per_rad.unwrap() * 2.0),
+            ..s
+        };
+        assert_eq!(
+            bus_models::<2>(&c, 1e-3, &off, &a).unwrap_err().field,
+            "sensor.counts_per_rev"
         );
     }
 
