@@ -21,40 +21,9 @@ fn lockstep_reproduces_the_simulation_over_2_s() {
     assert_eq!(run.outcome, Outcome::Completed);
 
     // the same config through ofpid-plant's closed loop with the bus models
-    let simulated = simulate(&setup, 2.0);
-
-    let (header, rows) = read_csv(&run.csv);
-    assert_eq!(header[..5], ["t", "q1", "q2", "tau1", "tau2"]);
-    assert_eq!(
-        rows.len(),
-        simulated.trace.samples.len(),
-        "one CSV row per sample from t = 0 to 2 s"
-    );
-    let mut worst = 0.0f64;
-    for (row, s) in rows.iter().zip(&simulated.trace.samples) {
-        assert!((row[0] - s.t).abs() < 1e-9, "t {} vs {}", row[0], s.t);
-        for j in 0..2 {
-            worst = worst.max((row[1 + j] - s.q[j]).abs());
-            // the driver sees the encoder: identical to the simulated measurement
-            assert!(
-                (row[1 + j] - s.q_measured[j]).abs() < 1e-12,
-                "t {}: q{} bus {} sim {}",
-                s.t,
-                j + 1,
-                row[1 + j],
-                s.q_measured[j]
-            );
-            assert!(
-                (row[3 + j] - s.tau[j]).abs() < 1e-9,
-                "t {}: tau{} bus {} sim {}",
-                s.t,
-                j + 1,
-                row[3 + j],
-                s.tau[j]
-            );
-        }
-    }
+    let worst = assert_reproduces_simulation(&setup, &run.csv, 2.0);
     assert!(worst < 1e-6, "max |q_bus - q_sim| = {worst} rad");
+    let (_, rows) = read_csv(&run.csv);
     // and the arm really moved to the setpoint's neighbourhood
     let last = rows.last().unwrap();
     assert!(
@@ -178,19 +147,13 @@ fn a_100_ms_stall_does_not_change_the_lockstep_trajectory() {
     vd.finish();
     assert_eq!(run.outcome, Outcome::Completed);
     // the same config through ofpid-plant's closed loop with the bus models
-    let simulated = simulate(&setup, 0.3);
-    let (_, rows) = read_csv(&run.csv);
-    assert_eq!(rows.len(), simulated.trace.samples.len());
-    for (row, s) in rows.iter().zip(&simulated.trace.samples) {
-        for j in 0..2 {
-            assert!(
-                (row[1 + j] - s.q_measured[j]).abs() < 1e-12,
-                "t {}: q{}",
-                s.t,
-                j + 1
-            );
-        }
-    }
+    assert_reproduces_simulation(&setup, &run.csv, 0.3);
+    // the stall was real: the feedback of some cycle came 100 ms late or later
+    assert!(
+        run.summary.latency.max >= 0.1,
+        "max feedback latency {} s",
+        run.summary.latency.max
+    );
 }
 
 /// No drive on the bus: NMT start is repeated, then the startup timeout names the joint;

@@ -95,22 +95,7 @@ fn foreign_frames_at_full_rate_do_not_change_the_trajectory() {
         "foreign frame in the driver's log"
     );
     // and the trajectory is the simulation's
-    // the same config through ofpid-plant's closed loop with the bus models
-    let simulated = simulate(&setup, 1.0);
-    let (_, rows) = read_csv(&run.csv);
-    assert_eq!(rows.len(), simulated.trace.samples.len());
-    for (row, s) in rows.iter().zip(&simulated.trace.samples) {
-        for j in 0..2 {
-            assert!(
-                (row[1 + j] - s.q_measured[j]).abs() < 1e-12,
-                "t {}: q{} bus {} sim {}",
-                s.t,
-                j + 1,
-                row[1 + j],
-                s.q_measured[j]
-            );
-        }
-    }
+    assert_reproduces_simulation(&setup, &run.csv, 1.0);
 }
 
 #[test]

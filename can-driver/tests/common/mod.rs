@@ -278,3 +278,39 @@ pub fn simulate(setup: &Setup, duration: f64) -> ofpid_plant::SimResult<2> {
     )
     .unwrap()
 }
+
+/// Asserts that the driver's CSV is the simulated trajectory of `setup` over `duration` s,
+/// sample by sample: t, the measured positions (1e-12 rad: the driver sees the encoder) and
+/// the torques (1e-9 N m). Returns max |q_bus - q_true| (rad).
+pub fn assert_reproduces_simulation(setup: &Setup, csv: &Path, duration: f64) -> f64 {
+    let simulated = simulate(setup, duration);
+    let (header, rows) = read_csv(csv);
+    assert_eq!(header[..5], ["t", "q1", "q2", "tau1", "tau2"]);
+    assert_eq!(
+        rows.len(),
+        simulated.trace.samples.len(),
+        "one CSV row per sample from t = 0 to {duration} s"
+    );
+    let mut worst = 0.0f64;
+    for (row, s) in rows.iter().zip(&simulated.trace.samples) {
+        assert!((row[0] - s.t).abs() < 1e-9, "t {} vs {}", row[0], s.t);
+        for j in 0..2 {
+            worst = worst.max((row[1 + j] - s.q[j]).abs());
+            let (qb, qs) = (row[1 + j], s.q_measured[j]);
+            assert!(
+                (qb - qs).abs() < 1e-12,
+                "t {}: q{} bus {qb} sim {qs}",
+                s.t,
+                j + 1
+            );
+            let (tb, ts) = (row[3 + j], s.tau[j]);
+            assert!(
+                (tb - ts).abs() < 1e-9,
+                "t {}: tau{} bus {tb} sim {ts}",
+                s.t,
+                j + 1
+            );
+        }
+    }
+    worst
+}
