@@ -89,6 +89,41 @@ impl DriverSettings {
     }
 }
 
+/// Checks the regulator's per-joint torque limit (N m) against the drives: driving hardware
+/// requires one (safety), and it must not exceed what a drive's i16 per-mille target torque
+/// can carry ([`crate::scaling::JointScaling::max_torque`]), so that the limit, not the
+/// integer range, clamps the torque. The error names `controller.torque_limit`.
+pub fn check_torque_limit<const N: usize>(
+    limit: Option<&Vector<N>>,
+    joints: &[JointSetup],
+) -> Result<(), CanConfigError> {
+    let Some(limit) = limit else {
+        return Err(CanConfigError {
+            field: "controller.torque_limit".into(),
+            reason: format!(
+                "required by ofpid drive (safety): the largest torque per joint (N m), \
+                 e.g. torque_limit = [{}]",
+                vec!["300.0"; N].join(", ")
+            ),
+        });
+    };
+    for (j, (&lim, s)) in limit.iter().zip(joints).enumerate() {
+        let max = s.scaling.max_torque();
+        if !(lim.is_finite() && lim > 0.0 && lim <= max) {
+            let max = (max * 1e9).round() / 1e9; // 6553.4, not 6553.400000000001
+            return Err(CanConfigError {
+                field: format!("controller.torque_limit[{j}]"),
+                reason: format!(
+                    "{lim} N m: must be > 0 and at most {max} N m, the largest torque joint {}'s \
+                     drive can command (32767 per mille of rated_torque * gear_ratio)",
+                    j + 1
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Why the loop ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Outcome {
@@ -173,7 +208,8 @@ pub struct Driver<T: Transport, const N: usize> {
 
 impl<T: Transport, const N: usize> Driver<T, N> {
     /// Builds the driver over `transport` (already filtered to [`receive_ids`]) for drives
-    /// `joints`, running `regulator`.
+    /// `joints`, running `regulator`, which must have a torque limit the drives can carry
+    /// ([`check_torque_limit`]).
     pub fn new(
         transport: T,
         joints: &[JointSetup],
@@ -187,6 +223,7 @@ impl<T: Transport, const N: usize> Driver<T, N> {
                 reason: format!("{} drives for {N} joints", joints.len()),
             });
         }
+        check_torque_limit(regulator.config().torque_limit.as_ref(), joints)?;
         let drives = core::array::from_fn(|j| Cia402Drive::new(joints[j]));
         let heartbeat_timeout_ns =
             core::array::from_fn(|j| joints[j].heartbeat_timeout.map(|t| (t * 1e9) as u64));

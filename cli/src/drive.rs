@@ -53,6 +53,9 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow!("{e}"))?;
     let regulator =
         Regulator::new(cfg.controller).map_err(|e| anyhow!("{path}: [controller] {e}"))?;
+    // hardware is never driven without a per-joint torque limit (checked by --check too)
+    driver::check_torque_limit(cfg.controller.torque_limit.as_ref(), &joints)
+        .map_err(|e| anyhow!("{path}: {e}"))?;
     if args.check {
         println!(
             "{path}: OK: {} drives, SYNC 0x{:03X} every {} s",

@@ -103,3 +103,66 @@ fn drive_without_can_section_says_so() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("[can] section missing"));
 }
+
+#[test]
+fn drive_refuses_a_config_without_torque_limit() {
+    let base = std::fs::read_to_string(example()).unwrap();
+    let line = "torque_limit = [300.0, 300.0]\n";
+    assert!(base.contains(line), "the example has a torque limit");
+    let p = with("nolimit.toml", &base.replace(line, ""));
+    // --check and a real run (refused before any bus is opened) both name the field
+    for args in [
+        &["drive", "--check", "--config"][..],
+        &["drive", "--iface", "vcan-nonexistent", "--config"][..],
+    ] {
+        let out = ofpid().args(args).arg(&p).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} accepted it");
+        assert!(
+            err.contains("controller.torque_limit: required by ofpid drive (safety)")
+                && err.contains(&*p.to_string_lossy()),
+            "{args:?}: {err}"
+        );
+    }
+    // the simulation of the same config still runs without a limit
+    let out = ofpid()
+        .args(["simulate", "--duration", "0.01", "--out-dir"])
+        .arg(std::env::temp_dir().join(format!("ofpid-nolimit-{}", std::process::id())))
+        .arg("--config")
+        .arg(&p)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn drive_refuses_a_torque_limit_beyond_the_drive_range() {
+    // 1000 per mille of a 2 N m motor through 100:1 is 200 N m: i16::MAX per mille = 6553.4 N m
+    let base = std::fs::read_to_string(example()).unwrap();
+    for (limit, ok) in [("[300.0, 6553.0]", true), ("[300.0, 6553.5]", false)] {
+        let p = with(
+            "range.toml",
+            &base.replace(
+                "torque_limit = [300.0, 300.0]",
+                &format!("torque_limit = {limit}"),
+            ),
+        );
+        let out = ofpid()
+            .args(["drive", "--check", "--config"])
+            .arg(&p)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.success(), ok, "{limit}: {err}");
+        if !ok {
+            assert!(
+                err.contains("controller.torque_limit[1]") && err.contains("6553.4 N m"),
+                "{err}"
+            );
+        }
+    }
+}
