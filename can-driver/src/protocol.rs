@@ -20,9 +20,10 @@ use crate::config::JointSetup;
 pub enum DriveEvent {
     /// Cyclic feedback: joint position (rad), with the raw value and drive status word.
     Feedback {
-        /// Joint position (rad).
+        /// Joint position (rad), continuous across the wrap-around of the 32-bit position
+        /// actual value.
         position: f64,
-        /// Raw position actual (counts).
+        /// Raw position actual (counts, as sent: wraps at the i32 range).
         counts: i32,
         /// Raw statusword (0 where the protocol has none).
         status: u16,
@@ -88,6 +89,9 @@ pub struct Cia402Drive {
     state: Option<State>,
     last_cw: u16,
     nmt: Option<NmtState>,
+    /// Position actual unwrapped across the i32 wrap-around (counts); `None` before the
+    /// first TPDO.
+    counts: Option<i64>,
 }
 
 impl Cia402Drive {
@@ -98,6 +102,7 @@ impl Cia402Drive {
             state: None,
             last_cw: cia402::controlword::DISABLE_VOLTAGE,
             nmt: None,
+            counts: None,
         }
     }
 
@@ -149,9 +154,18 @@ impl DriveProtocol for Cia402Drive {
             let data = frame.data();
             let status = self.setup.tpdo.get(data, objects::STATUSWORD)? as u16;
             let counts = self.setup.tpdo.get(data, objects::POSITION_ACTUAL)? as i32;
-            self.state = State::from_statusword(status).or(self.state);
+            // A statusword that is no CiA 402 state is not "Operation enabled": the state
+            // becomes unknown (the driver stops) instead of keeping the previous one.
+            self.state = State::from_statusword(status);
+            // A multi-turn position actual wraps from i32::MAX to i32::MIN: follow it by the
+            // shortest step (two samples never differ by 2^31 counts).
+            let unwrapped = match self.counts {
+                None => i64::from(counts),
+                Some(prev) => prev + i64::from(counts.wrapping_sub(prev as i32)),
+            };
+            self.counts = Some(unwrapped);
             return Some(DriveEvent::Feedback {
-                position: self.setup.scaling.counts_to_rad(counts),
+                position: unwrapped as f64 / self.setup.scaling.counts_per_rad,
                 counts,
                 status,
             });
@@ -260,6 +274,48 @@ mod tests {
         // disable: quick stop from operation enabled
         let (f, _): (CanFrame, f64) = d.command(DriveCommand::Disable);
         assert_eq!(f.data(), &[0x02, 0x00, 0x00, 0x00]);
+    }
+
+    #[test]
+    fn position_actual_wraps_around_continuously() {
+        let mut d = drive();
+        let c = d.setup.scaling.counts_per_rad;
+        let tpdo = |counts: i32| {
+            let b = counts.to_le_bytes();
+            frame(0x181, &[0x37, 0x02, b[0], b[1], b[2], b[3]])
+        };
+        let pos = |ev: Option<DriveEvent>| match ev {
+            Some(DriveEvent::Feedback { position, .. }) => position,
+            e => panic!("{e:?}"),
+        };
+        let top = i32::MAX - 5;
+        assert_eq!(pos(d.on_frame(&tpdo(top))), top as f64 / c);
+        // 10 counts further: the raw value wrapped to i32::MIN + 4
+        let ev = d.on_frame(&tpdo(top.wrapping_add(10)));
+        assert!(matches!(ev, Some(DriveEvent::Feedback { counts, .. }) if counts == i32::MIN + 4));
+        assert_eq!(pos(ev), (top as i64 + 10) as f64 / c);
+        // and back down across the boundary
+        assert_eq!(pos(d.on_frame(&tpdo(top - 3))), (top - 3) as f64 / c);
+        // the same from the negative end
+        let mut d = drive();
+        d.on_frame(&tpdo(i32::MIN + 2));
+        assert_eq!(
+            pos(d.on_frame(&tpdo((i32::MIN + 2).wrapping_sub(7)))),
+            (i32::MIN as i64 - 5) as f64 / c
+        );
+    }
+
+    #[test]
+    fn unrecognised_statusword_is_not_enabled() {
+        let mut d = drive();
+        d.on_frame(&frame(0x181, &[0x37, 0x02, 0, 0, 0, 0]));
+        assert_eq!(d.status(), DriveStatus::Enabled);
+        // 0x0001 (ready to switch on bit alone) is no CiA 402 state
+        d.on_frame(&frame(0x181, &[0x01, 0x00, 0, 0, 0, 0]));
+        assert_ne!(d.status(), DriveStatus::Enabled);
+        let (f, tau): (CanFrame, f64) = d.command(DriveCommand::Torque(50.0));
+        assert_eq!(f.data(), &[0x00, 0x00, 0x00, 0x00]);
+        assert_eq!(tau, 0.0);
     }
 
     #[test]
