@@ -9,7 +9,7 @@
 //! | `q[i]` position | output | continuous | rad |
 //! | `qdot[i]` velocity | output | continuous | rad/s |
 //! | `q_meas[i]` measured position (noise) | output | discrete | rad |
-//! | `theta1` .. `theta9` (Table I), `coulomb` | parameter | fixed | kg.m2, N.m, N.m.s, - |
+//! | `theta1` .. `theta9` (Table I), `coulomb` | parameter | fixed | kg.m2, N.m, N.m.s/rad, - |
 //! | `noise` amplitude, `seed` | parameter | fixed | rad, - |
 //! | `q0[i]`, `qdot0[i]` initial state, `substep` | parameter | fixed | rad, rad/s, s |
 //!
@@ -84,8 +84,8 @@ const THETAS: [(&str, &str, &str); 9] = [
     ("theta3", "kg.m2", "Link-2 inertia t3 (kg m^2)"),
     ("theta4", "N.m", "Gravity coefficient of joint 1, t4 (N m)"),
     ("theta5", "N.m", "Gravity coefficient of link 2, t5 (N m)"),
-    ("theta6", "N.m.s", "Viscous friction of joint 1, t6 (N m s)"),
-    ("theta7", "N.m.s", "Viscous friction of joint 2, t7 (N m s)"),
+    ("theta6", "N.m.s/rad", "Viscous friction of joint 1, t6 (N m s/rad)"),
+    ("theta7", "N.m.s/rad", "Viscous friction of joint 2, t7 (N m s/rad)"),
     (
         "theta8",
         "N.m",

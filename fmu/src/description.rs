@@ -18,7 +18,6 @@ pub const UNITS: &[(&str, &[(&str, i32)])] = &[
     ("N.m", &[("kg", 1), ("m", 2), ("s", -2)]),
     ("N.m/rad", &[("kg", 1), ("m", 2), ("s", -2), ("rad", -1)]),
     ("N.m.s/rad", &[("kg", 1), ("m", 2), ("s", -1), ("rad", -1)]),
-    ("N.m.s", &[("kg", 1), ("m", 2), ("s", -1)]),
     ("kg.m2", &[("kg", 1), ("m", 2)]),
     ("s", &[("s", 1)]),
     ("1/s", &[("s", -1)]),
@@ -258,5 +257,48 @@ mod tests {
             assert_eq!(num(x).parse::<f64>().unwrap(), x, "{}", num(x));
         }
         assert_eq!(esc(r#"a<b>&"'"#), "a&lt;b&gt;&amp;&quot;&apos;");
+    }
+
+    /// SI exponents of a declared unit, in a fixed order (kg, m, s, rad).
+    fn exponents(unit: &str) -> [i32; 4] {
+        let (_, base) = UNITS
+            .iter()
+            .find(|(u, _)| *u == unit)
+            .unwrap_or_else(|| panic!("unit {unit} is not declared"));
+        let mut e = [0; 4];
+        for (b, x) in base.iter() {
+            let i = ["kg", "m", "s", "rad"].iter().position(|n| n == b).unwrap();
+            e[i] += x;
+        }
+        e
+    }
+
+    fn unit_of<K>(vars: &[Variable<K>], name: &str) -> &'static str {
+        match vars.iter().find(|v| v.name == name).map(|v| v.kind) {
+            Some(Kind::Real { unit: Some(u), .. }) => u,
+            other => panic!("{name}: no unit ({other:?})"),
+        }
+    }
+
+    /// Every gain times the signal it multiplies is a torque, so a unit-checking importer
+    /// (the FMI BaseUnit has `rad`) finds `tau = kd * v` and `theta6 * qdot` consistent.
+    #[test]
+    fn gains_times_their_signals_are_torques() {
+        let torque = exponents("N.m");
+        let times = |a: &str, b: &str| {
+            let (x, y) = (exponents(a), exponents(b));
+            [x[0] + y[0], x[1] + y[1], x[2] + y[2], x[3] + y[3]]
+        };
+        let ctrl = crate::controller::variables(2);
+        for (gain, signal) in [("kp[1]", "rad"), ("ki[2]", "rad"), ("kd[1]", "rad/s")] {
+            assert_eq!(times(unit_of(&ctrl, gain), signal), torque, "{gain}");
+        }
+        let arm = crate::arm::variables();
+        for gain in ["theta6", "theta7"] {
+            assert_eq!(times(unit_of(&arm, gain), "rad/s"), torque, "{gain}");
+        }
+        for name in ["theta4", "theta5", "theta8", "theta9", "theta8_negative"] {
+            assert_eq!(exponents(unit_of(&arm, name)), torque, "{name}");
+        }
     }
 }
