@@ -252,13 +252,32 @@ impl CanConfig {
             tpdo.require(objects::STATUSWORD, "statusword")
                 .and_then(|_| tpdo.require(objects::POSITION_ACTUAL, "position actual"))
                 .map_err(|e| err(f("tpdo_mapping"), e.to_string()))?;
+            // every i32 position actual must decode to a finite angle and every per-mille
+            // value to a finite torque (no NaN or infinity reaches the regulator or the log)
+            let scaling = JointScaling::new(j.counts_per_rev, j.gear_ratio, j.rated_torque);
+            let c = scaling.counts_per_rad;
+            if !(c.is_normal() && (f64::from(i32::MIN) / c).is_finite()) {
+                return Err(err(
+                    f("gear_ratio"),
+                    format!(
+                        "counts_per_rev * gear_ratio = {} counts per joint turn: out of range",
+                        f64::from(j.counts_per_rev) * j.gear_ratio
+                    ),
+                ));
+            }
+            if !(scaling.nm_per_permille.is_normal() && scaling.max_torque().is_finite()) {
+                return Err(err(
+                    f("rated_torque"),
+                    "rated_torque * gear_ratio is out of range (N m per mille not finite)",
+                ));
+            }
             out.push(JointSetup {
                 node_id: j.node_id,
                 rpdo_id,
                 tpdo_id,
                 rpdo,
                 tpdo,
-                scaling: JointScaling::new(j.counts_per_rev, j.gear_ratio, j.rated_torque),
+                scaling,
                 heartbeat_timeout: j.heartbeat_timeout,
             });
         }
@@ -330,6 +349,19 @@ mod tests {
         );
         let mut b = c.clone();
         b.joints[0].rated_torque = f64::NAN;
+        assert_eq!(
+            b.resolve(2, 1e-3).unwrap_err().field,
+            "can.joints[0].rated_torque"
+        );
+        // a subnormal gear ratio would decode counts to an infinite angle
+        let mut b = c.clone();
+        b.joints[1].gear_ratio = 1e-320;
+        assert_eq!(
+            b.resolve(2, 1e-3).unwrap_err().field,
+            "can.joints[1].gear_ratio"
+        );
+        let mut b = c.clone();
+        b.joints[0].rated_torque = 1e307;
         assert_eq!(
             b.resolve(2, 1e-3).unwrap_err().field,
             "can.joints[0].rated_torque"
