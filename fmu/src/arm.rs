@@ -84,8 +84,16 @@ const THETAS: [(&str, &str, &str); 9] = [
     ("theta3", "kg.m2", "Link-2 inertia t3 (kg m^2)"),
     ("theta4", "N.m", "Gravity coefficient of joint 1, t4 (N m)"),
     ("theta5", "N.m", "Gravity coefficient of link 2, t5 (N m)"),
-    ("theta6", "N.m.s/rad", "Viscous friction of joint 1, t6 (N m s/rad)"),
-    ("theta7", "N.m.s/rad", "Viscous friction of joint 2, t7 (N m s/rad)"),
+    (
+        "theta6",
+        "N.m.s/rad",
+        "Viscous friction of joint 1, t6 (N m s/rad)",
+    ),
+    (
+        "theta7",
+        "N.m.s/rad",
+        "Viscous friction of joint 2, t7 (N m s/rad)",
+    ),
     (
         "theta8",
         "N.m",
