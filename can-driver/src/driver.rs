@@ -22,7 +22,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use ofpid_core::{Regulator, Vector};
+use ofpid_core::{Regulator, StepError, Vector};
 use socketcan::CanFrame;
 
 use crate::canopen;
@@ -143,6 +143,11 @@ pub enum Outcome {
     },
     /// A drive left "Operation enabled" on its own.
     Dropped {
+        /// joint index
+        joint: usize,
+    },
+    /// A joint's measured position was not finite (the regulator refused it).
+    BadFeedback {
         /// joint index
         joint: usize,
     },
@@ -514,17 +519,26 @@ impl<T: Transport, const N: usize> Driver<T, N> {
             } else if self.settings.samples.is_some_and(|n| self.k >= n) {
                 self.stop(Outcome::Completed, Some(Event::Finished { cycles: self.k }));
             } else {
-                // 5. regulate
+                // 5. regulate; a measurement the regulator refuses stops the loop (holding
+                // the previous torque would drive on a wrong one)
                 if all_fresh {
                     let q = Vector::<N>::from(self.q);
-                    if let Ok(tau) = self.regulator.step(&q) {
-                        self.tau = tau;
+                    match self.regulator.step(&q) {
+                        Ok(tau) => {
+                            self.tau = tau;
+                            running_k = Some(self.k);
+                            self.k += 1;
+                        }
+                        Err(StepError::NonFinite { joint }) => self.stop(
+                            Outcome::BadFeedback { joint },
+                            Some(Event::BadFeedback { joint }),
+                        ),
                     }
-                    running_k = Some(self.k);
-                    self.k += 1;
                 }
-                let tau = self.tau;
-                self.command_all(|j| DriveCommand::Torque(tau[j]));
+                if self.phase == Phase::Running {
+                    let tau = self.tau;
+                    self.command_all(|j| DriveCommand::Torque(tau[j]));
+                }
             }
         }
 
@@ -614,4 +628,107 @@ pub fn spawn<T: Transport + Send + 'static, const N: usize>(
             let outcome = run(&mut driver, stop);
             (outcome, warnings, driver)
         })
+}
+
+#[cfg(test)]
+mod tests {
+    //! The loop without a socket: an in-memory bus answers every SYNC with each drive's TPDO
+    //! ("Operation enabled", a fixed position actual), so that a scaling no valid config
+    //! allows can feed the regulator a non-finite position.
+    use super::*;
+    use crate::telemetry::{spawn_writer, TelemetryOptions};
+    use embedded_can::Frame;
+    use std::cell::RefCell;
+    use std::collections::VecDeque;
+    use std::rc::Rc;
+
+    struct Bus {
+        tpdo_ids: Vec<u16>,
+        inbox: VecDeque<CanFrame>,
+        sent: Rc<RefCell<Vec<CanFrame>>>,
+    }
+
+    impl Transport for Bus {
+        fn send(&mut self, frame: &CanFrame) -> std::io::Result<()> {
+            if canopen::std_id(frame) == Some(0x080) {
+                for &id in &self.tpdo_ids {
+                    let c = 1000i32.to_le_bytes();
+                    self.inbox.push_back(canopen::std_frame(
+                        id,
+                        &[0x37, 0x02, c[0], c[1], c[2], c[3]],
+                    ));
+                }
+            }
+            self.sent.borrow_mut().push(*frame);
+            Ok(())
+        }
+        fn recv(&mut self, _deadline_ns: u64) -> std::io::Result<Option<CanFrame>> {
+            Ok(self.inbox.pop_front())
+        }
+    }
+
+    #[test]
+    fn a_non_finite_position_stops_with_zero_torque() {
+        let can: CanConfig = toml::from_str(
+            "[[joints]]\nnode_id = 1\ncounts_per_rev = 131072\ngear_ratio = 100.0\nrated_torque = 2.0\n\
+             [[joints]]\nnode_id = 2\ncounts_per_rev = 131072\ngear_ratio = 100.0\nrated_torque = 2.0\n",
+        )
+        .unwrap();
+        let mut joints = can.resolve(2, 1e-3).unwrap();
+        // resolve() refuses this: 1000 counts decode to an infinite angle
+        joints[1].scaling.counts_per_rad = 1e-320;
+        let mut cfg = ofpid_core::RegulatorConfig::<2>::paper();
+        cfg.torque_limit = Some(Vector::<2>::new(300.0, 300.0));
+        let sent = Rc::new(RefCell::new(Vec::new()));
+        let bus = Bus {
+            tpdo_ids: joints.iter().map(|j| j.tpdo_id).collect(),
+            inbox: VecDeque::new(),
+            sent: sent.clone(),
+        };
+        let opts = TelemetryOptions {
+            iface: "mem".into(),
+            log: None,
+            csv: None,
+            period: 1e-3,
+            print_events: false,
+            restart_on_bus_off: false,
+        };
+        let (tx, writer) = spawn_writer::<2>(opts, 1 << 10).unwrap();
+        let settings = DriverSettings::new(&can, 1e-3, true, Some(1.0)).unwrap();
+        let mut d = Driver::new(bus, &joints, Regulator::new(cfg).unwrap(), settings, tx).unwrap();
+        let mut outcome = None;
+        for i in 0..50 {
+            outcome = d.cycle(i * 1_000_000, false, false);
+            if outcome.is_some() {
+                break;
+            }
+        }
+        assert_eq!(outcome, Some(Outcome::BadFeedback { joint: 1 }));
+        assert_eq!(d.samples(), 0, "no sample was regulated");
+        // every RPDO carried zero torque, and the last ones disable the drives
+        let sent = sent.borrow();
+        for f in sent.iter().filter(|f| {
+            joints
+                .iter()
+                .any(|j| canopen::std_id(*f) == Some(j.rpdo_id))
+        }) {
+            assert_eq!(&f.data()[2..4], &[0, 0], "{f:?}");
+        }
+        let last_cw = |id: u16| {
+            let f = sent
+                .iter()
+                .rev()
+                .find(|f| canopen::std_id(*f) == Some(id))
+                .unwrap();
+            u16::from_le_bytes([f.data()[0], f.data()[1]])
+        };
+        for j in &joints {
+            assert_ne!(
+                last_cw(j.rpdo_id),
+                crate::cia402::controlword::ENABLE_OPERATION
+            );
+        }
+        drop(d);
+        writer.join().unwrap().unwrap();
+    }
 }

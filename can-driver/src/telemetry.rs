@@ -102,6 +102,11 @@ pub enum Event {
         /// statusword
         status: u16,
     },
+    /// A joint's measured position was not finite: no torque from it, all drives stopped.
+    BadFeedback {
+        /// joint index
+        joint: usize,
+    },
     /// No heartbeat within the consumer time.
     HeartbeatLost {
         /// joint index
@@ -339,6 +344,10 @@ pub fn describe(event: &Event) -> String {
             format!("joint {}: drive left operation enabled (statusword 0x{status:04X}); stopping", j(joint))
         }
         Event::HeartbeatLost { joint } => format!("joint {}: heartbeat lost; stopping", j(joint)),
+        Event::BadFeedback { joint } => format!(
+            "joint {}: measured position not finite; zero torque, drives disabled",
+            j(joint)
+        ),
         Event::StartupTimeout { joint, status } => format!(
             "joint {}: not operation enabled within the startup timeout (last statusword 0x{status:04X})",
             j(joint)

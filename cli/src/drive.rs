@@ -113,6 +113,9 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
             bail!("stopped: joint {} drive left operation enabled", joint + 1)
         }
         Outcome::HeartbeatLost { joint } => bail!("stopped: joint {} heartbeat lost", joint + 1),
+        Outcome::BadFeedback { joint } => {
+            bail!("stopped: joint {} measured position not finite", joint + 1)
+        }
         Outcome::StartupTimeout { joint } => {
             bail!("joint {} drive did not become operation enabled", joint + 1)
         }
