@@ -79,11 +79,11 @@ fn render<K>(info: &ModelInfo, vars: &[Variable<K>], guid: &str) -> String {
     let _ = writeln!(w, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
     let _ = writeln!(
         w,
-        r#"<fmiModelDescription fmiVersion="2.0" modelName="{}" guid="{}" description="{}" generationTool="ofpid-fmu {}" variableNamingConvention="structured">"#,
+        r#"<fmiModelDescription fmiVersion="2.0" modelName="{}" guid="{}" description="{}" version="{v}" generationTool="ofpid-fmu {v}" variableNamingConvention="structured">"#,
         esc(&info.model_name),
         esc(guid),
         esc(&info.description),
-        env!("CARGO_PKG_VERSION")
+        v = env!("CARGO_PKG_VERSION")
     );
     let _ = writeln!(
         w,
