@@ -26,7 +26,7 @@ def mul(a, b):
     return {k: v for k, v in out.items() if v}
 
 
-@pytest.mark.parametrize("which", ["controller_fmu", "arm_fmu"])
+@pytest.mark.parametrize("which", ["controller_fmu", "controller3_fmu", "arm_fmu"])
 def test_header_and_capabilities(which, request):
     md = read_model_description(request.getfixturevalue(which))
     assert md.fmiVersion == "2.0"
@@ -84,15 +84,17 @@ def names(vs):
     return sorted(v.name for v in vs)
 
 
-def test_controller_model_structure_declares_direct_feedthrough(controller_fmu):
-    md = read_model_description(controller_fmu)
+@pytest.mark.parametrize("which,n", [("controller_fmu", 2), ("controller3_fmu", 3)])
+def test_controller_model_structure_declares_direct_feedthrough(which, n, request):
+    md = read_model_description(request.getfixturevalue(which))
+    joints = range(1, n + 1)
     outs = {u.variable.name: u for u in md.outputs}
-    assert sorted(outs) == ["tau[1]", "tau[2]"]
-    for i in (1, 2):
+    assert sorted(outs) == [f"tau[{i}]" for i in joints]
+    for i in joints:
         assert names(outs[f"tau[{i}]"].dependencies) == [f"q[{i}]", f"q_d[{i}]"]
     init = {u.variable.name: u for u in md.initialUnknowns}
-    assert sorted(init) == ["tau[1]", "tau[2]"]
-    for i in (1, 2):
+    assert sorted(init) == [f"tau[{i}]" for i in joints]
+    for i in joints:
         deps = names(init[f"tau[{i}]"].dependencies)
         for n in (f"q[{i}]", f"q_d[{i}]", f"kp[{i}]", f"ki[{i}]", "limit_torque", f"torque_limit[{i}]"):
             assert n in deps, (i, n)
