@@ -106,8 +106,11 @@ fn candump_sees_one_sync_and_one_torque_frame_per_joint_per_cycle() {
     let dir = scratch("candump");
     let capture = dir.join("candump.log");
     let observer = Proc::spawn(
+        // Lock-step runs faster than real time and candump writes to a slow guest file
+        // system: a 32 MiB receive buffer (SO_RCVBUFFORCE as root) holds the whole run, so
+        // the observer never drops frames.
         Command::new("candump")
-            .args(["-L", iface])
+            .args(["-L", "-r", "33554432", iface])
             .stdout(std::fs::File::create(&capture).unwrap()),
     );
     // candump opens its socket asynchronously: wait until it sees a probe frame
