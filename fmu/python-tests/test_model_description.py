@@ -121,3 +121,7 @@ def test_arm_outputs_have_no_direct_feedthrough(arm_fmu):
     init = {u.variable.name: names(u.dependencies) for u in md.initialUnknowns}
     assert init["q[1]"] == ["q0[1]"] and init["qdot[2]"] == ["qdot0[2]"]
     assert init["q_meas[1]"] == ["noise", "q0[1]", "seed"]
+    # the seed's legal range is declared, so an importer can check it before instantiating
+    seed = next(v for v in md.modelVariables if v.name == "seed")
+    assert seed.type == "Integer" and int(seed.min) == 0
+    assert int(seed.start) >= int(seed.min)

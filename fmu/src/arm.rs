@@ -201,6 +201,7 @@ pub fn variables() -> Vec<Variable<Key>> {
         Fixed,
         Kind::Integer {
             start: Some(s.seed as i32),
+            min: Some(0),
         },
         Key::Seed,
     );

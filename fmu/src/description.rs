@@ -153,9 +153,10 @@ fn render<K>(info: &ModelInfo, vars: &[Variable<K>], guid: &str) -> String {
                     .unwrap_or_default();
                 format!("<Real{u}{s}/>")
             }
-            Kind::Integer { start } => {
+            Kind::Integer { start, min } => {
                 format!(
-                    "<Integer{}/>",
+                    "<Integer{}{}/>",
+                    min.map(|m| format!(r#" min="{m}""#)).unwrap_or_default(),
                     start
                         .map(|s| format!(r#" start="{s}""#))
                         .unwrap_or_default()

@@ -89,7 +89,7 @@ impl<M: Model> Instance<M> {
         for v in table {
             let r = match v.kind {
                 Kind::Real { start: Some(s), .. } => m.set_real(v.key, s),
-                Kind::Integer { start: Some(s) } => m.set_integer(v.key, s),
+                Kind::Integer { start: Some(s), .. } => m.set_integer(v.key, s),
                 Kind::Boolean { start: Some(s) } => m.set_boolean(v.key, s),
                 _ => Ok(()),
             };

@@ -45,6 +45,8 @@ pub enum Kind {
     Integer {
         /// Start value.
         start: Option<i32>,
+        /// Smallest legal value (`min` attribute), if the model refuses anything below it.
+        min: Option<i32>,
     },
     /// `<Boolean>`.
     Boolean {
