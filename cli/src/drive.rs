@@ -5,12 +5,10 @@ use std::path::PathBuf;
 
 use anyhow::{anyhow, bail, Context};
 use clap::Args;
-use ofpid_can::driver::{self, Driver, DriverSettings, Outcome};
-use ofpid_can::telemetry::{spawn_writer, TelemetryOptions};
+use ofpid_can::driver::{self, Outcome};
+use ofpid_can::telemetry::spawn_writer;
 use ofpid_can::transport::SocketTransport;
-use ofpid_core::Regulator;
-
-use crate::config::Config;
+use ofpid_setup::{Setup, JOINTS};
 
 /// Arguments of `ofpid drive`.
 #[derive(Debug, Args)]
@@ -41,29 +39,22 @@ pub struct DriveArgs {
 
 /// Runs `ofpid drive`.
 pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
-    let path = args.config.display();
-    let cfg = Config::load(&args.config)?;
-    let can = cfg
-        .can
-        .as_ref()
-        .ok_or_else(|| anyhow!("{path}: [can] section missing: `ofpid drive` needs the drives"))?;
-    let period = cfg.controller.sample_period;
-    let joints = can.resolve(2, period).map_err(|e| anyhow!("{path}: {e}"))?;
-    let settings = DriverSettings::new(can, period, args.lockstep, args.duration)
-        .map_err(|e| anyhow!("{e}"))?;
-    let regulator =
-        Regulator::new(cfg.controller).map_err(|e| anyhow!("{path}: [controller] {e}"))?;
+    let path = &args.config;
+    let setup = Setup::load(path)?;
     // hardware is never driven without a per-joint torque limit (checked by --check too)
-    driver::check_torque_limit(cfg.controller.torque_limit.as_ref(), &joints)
-        .map_err(|e| anyhow!("{path}: {e}"))?;
+    let can = setup.check_drivable().map_err(|e| e.in_file(path))?;
+    let settings = setup
+        .driver_settings(args.lockstep, args.duration)
+        .map_err(|e| anyhow!("{e}"))?;
     if args.check {
         println!(
-            "{path}: OK: {} drives, SYNC 0x{:03X} every {} s",
-            joints.len(),
-            can.sync_id,
-            period
+            "{}: OK: {} drives, SYNC 0x{:03X} every {} s",
+            path.display(),
+            can.joints.len(),
+            can.config.sync_id,
+            setup.period()
         );
-        for (j, s) in joints.iter().enumerate() {
+        for (j, s) in can.joints.iter().enumerate() {
             println!(
                 "  joint {}: node {}, RPDO 0x{:03X}, TPDO 0x{:03X}, {:.1} counts/rad, {} N m per mille",
                 j + 1,
@@ -76,24 +67,18 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let Some(iface) = args.iface.clone().or_else(|| can.iface.clone()) else {
+    let Some(iface) = args.iface.clone().or_else(|| can.config.iface.clone()) else {
         bail!("no CAN interface: give --iface or [can] iface");
     };
     let stop =
         ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
-    let transport = SocketTransport::open(&iface, &driver::receive_ids(&joints))?;
-    let opts = TelemetryOptions {
-        iface: iface.clone(),
-        log: args.log.clone(),
-        csv: args.csv.clone(),
-        period,
-        print_events: true,
-        restart_on_bus_off: can.restart_on_bus_off,
-    };
-    let (telemetry, writer) = spawn_writer::<2>(opts, 1 << 16)?;
-    let d = Driver::new(transport, &joints, regulator, settings, telemetry)
-        .map_err(|e| anyhow!("{path}: {e}"))?;
-    let control = driver::spawn(d, can.realtime.clone(), stop)?;
+    let transport = SocketTransport::open(&iface, &setup.driver_receive_ids()?)?;
+    let opts = setup.telemetry_options(&iface, args.log.clone(), args.csv.clone());
+    let (telemetry, writer) = spawn_writer::<JOINTS>(opts, 1 << 16)?;
+    let d = setup
+        .driver(transport, settings, telemetry)
+        .map_err(|e| e.in_file(path))?;
+    let control = driver::spawn(d, can.config.realtime.clone(), stop)?;
     let (outcome, _warnings, d) = control
         .join()
         .map_err(|_| anyhow!("the control thread panicked"))?;

@@ -10,7 +10,6 @@
 //! The conditions are those of the continuous-time proof: no Coulomb friction, no torque
 //! clamping. See `docs/gains.md` for the finding on the paper's own example.
 
-use crate::config::Config;
 use crate::preset::Preset;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand, ValueEnum};
@@ -19,6 +18,7 @@ use ofpid_core::conditions::{Binding, Condition, Conditions, Design, GridSpec, W
 use ofpid_core::{RegulatorConfig, Vector};
 use ofpid_plant::bounds::{self, ConvergenceRun, SampledBounds};
 use ofpid_plant::{ArmParams, PlantState, TwoLinkArm};
+use ofpid_setup::{Config, Setup};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use std::fmt::Write as _;
@@ -57,7 +57,7 @@ struct Source {
 impl Source {
     fn load(&self) -> anyhow::Result<Config> {
         match &self.config {
-            Some(path) => Config::load(path),
+            Some(path) => Ok(Setup::load(path)?.config().clone()),
             None => Ok(self.preset.unwrap_or_default().config()),
         }
     }
@@ -429,7 +429,7 @@ fn wishes_of(base: &Config) -> Wishes<2> {
 
 fn design(a: &DesignArgs) -> anyhow::Result<()> {
     let base = match &a.config {
-        Some(p) => Config::load(p)?,
+        Some(p) => Setup::load(p)?.config().clone(),
         None => Preset::Paper.config(),
     };
     let arm = arm_of(&base.plant)?;
@@ -488,7 +488,7 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
         bail!("--runs: must be > 0");
     }
     let base = match &a.config {
-        Some(p) => Config::load(p)?,
+        Some(p) => Setup::load(p)?.config().clone(),
         None => Preset::Paper.config(),
     };
     let params = ArmParams {
@@ -595,7 +595,7 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
 
 fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
     let base = match &a.config {
-        Some(p) => Config::load(p)?,
+        Some(p) => Setup::load(p)?.config().clone(),
         None => Preset::Paper.config(),
     };
     if a.stiffness.is_empty() || a.stiffness.iter().any(|k| !(k.is_finite() && *k > 0.0)) {

@@ -1,7 +1,6 @@
 //! `ofpid`: the command line of the ofpid workspace. Each subcommand lives in its own
 //! module; this file holds only the command enum and the dispatch.
 
-mod config;
 mod drive;
 mod gains;
 mod plot;

@@ -7,13 +7,13 @@
 //! `<case>.png` and `saturation.png`; `--csv`/`--plot` name the files of a single case (with
 //! two cases, `-<case>` is inserted before the extension).
 
-use crate::config::Config;
 use crate::plot;
 use crate::preset::Preset;
 use anyhow::{bail, Context};
 use clap::Args;
 use ofpid_core::Vector;
-use ofpid_plant::{simulate, Metrics, SensorConfig, SimResult, TwoLinkArm};
+use ofpid_plant::{Metrics, SimResult};
+use ofpid_setup::{Config, Setup};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -64,7 +64,8 @@ struct Case {
 
 /// Runs the job described by `args`.
 pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
-    let cfg = configure(args)?;
+    let setup = configure(args)?;
+    let cfg = setup.config();
     let cases = match args.noise {
         Some(noise) => vec![Case {
             name: if noise > 0.0 { "noisy" } else { "noise-free" },
@@ -87,24 +88,14 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
             noise: 0.0,
         }],
     };
-    let arm = TwoLinkArm::new(cfg.plant).map_err(|e| anyhow::anyhow!("[plant] {e}"))?;
     std::fs::create_dir_all(&args.out_dir)
         .with_context(|| format!("{}: cannot create", args.out_dir.display()))?;
     let several = cases.len() > 1;
     let mut results = Vec::new();
     for case in &cases {
-        let sensor = SensorConfig {
-            noise: case.noise,
-            ..cfg.sensor
-        };
-        let res = simulate(
-            &cfg.controller,
-            arm,
-            &sensor,
-            &cfg.actuator,
-            &cfg.simulation,
-        )
-        .with_context(|| format!("case {}", case.name))?;
+        let res = setup
+            .simulate(case.noise, None)
+            .with_context(|| format!("case {}", case.name))?;
         let csv = output_path(
             args.csv.as_deref(),
             &args.out_dir,
@@ -148,9 +139,9 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The configuration after applying the command-line overrides, validated.
-fn configure(args: &SimulateArgs) -> anyhow::Result<Config> {
-    let mut cfg = match &args.config {
+/// The configuration after applying the command-line overrides, resolved.
+fn configure(args: &SimulateArgs) -> anyhow::Result<Setup> {
+    let mut cfg: Config = match &args.config {
         Some(path) => Config::load(path)?,
         None => args.preset.unwrap_or_default().config(),
     };
@@ -172,8 +163,11 @@ fn configure(args: &SimulateArgs) -> anyhow::Result<Config> {
     if !(args.plot_span.is_finite() && args.plot_span > 0.0) {
         bail!("--plot-span {}: must be finite and > 0", args.plot_span);
     }
-    cfg.validate()?;
-    Ok(cfg)
+    let setup = Setup::new(cfg);
+    Ok(match &args.config {
+        Some(path) => setup.map_err(|e| e.in_file(path))?,
+        None => setup?,
+    })
 }
 
 /// `given` (with `-<case>` before the extension if there are several cases), or

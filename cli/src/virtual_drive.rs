@@ -3,13 +3,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::{anyhow, bail, Context};
+use anyhow::{bail, Context};
 use clap::Args;
 use ofpid_can::transport::SocketTransport;
-use ofpid_can::virtual_drive::{FaultPlan, VirtualDrive};
-use ofpid_plant::{RobotSim, Sensor, TwoLinkArm};
-
-use crate::config::Config;
+use ofpid_can::virtual_drive::FaultPlan;
+use ofpid_setup::{Setup, JOINTS};
 
 /// Arguments of `ofpid virtual-drive`.
 #[derive(Debug, Args)]
@@ -42,16 +40,13 @@ pub struct VirtualDriveArgs {
 
 /// Runs `ofpid virtual-drive` until SIGINT/SIGTERM.
 pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
-    let path = args.config.display();
-    let cfg = Config::load(&args.config)?;
-    let can = cfg
-        .can
-        .as_ref()
-        .ok_or_else(|| anyhow!("{path}: [can] section missing"))?;
-    let period = cfg.controller.sample_period;
-    let joints = can.resolve(2, period).map_err(|e| anyhow!("{path}: {e}"))?;
-    if !(1..=2).contains(&args.fault_joint) {
-        bail!("--fault-joint {}: must be 1 or 2", args.fault_joint);
+    let path = &args.config;
+    let setup = Setup::load(path)?;
+    let can = setup
+        .can("`ofpid virtual-drive` emulates the drives")
+        .map_err(|e| e.in_file(path))?;
+    if !(1..=JOINTS).contains(&args.fault_joint) {
+        bail!("--fault-joint {}: must be 1 or {JOINTS}", args.fault_joint);
     }
     if !(0.0..=1.0).contains(&args.fault_drop) {
         bail!(
@@ -67,33 +62,20 @@ pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
         late_us: args.fault_late_us,
         late_window: None,
     };
-    let Some(iface) = args.iface.clone().or_else(|| can.iface.clone()) else {
+    let Some(iface) = args.iface.clone().or_else(|| can.config.iface.clone()) else {
         bail!("no CAN interface: give --iface or [can] iface");
     };
-    // with [can], cfg.sensor already carries the bus's encoder quantisation (config.rs)
-    let sensor = Sensor::new(cfg.sensor).map_err(|e| anyhow!("{path}: [sensor] {e}"))?;
-    let arm = TwoLinkArm::new(cfg.plant).map_err(|e| anyhow!("{path}: [plant] {e}"))?;
-    let robot = RobotSim::new(arm, cfg.simulation.initial_state())
-        .and_then(|r| r.with_substep(cfg.simulation.substep))
-        .map_err(|e| anyhow!("{path}: [simulation] {e}"))?;
-    let ids = VirtualDrive::<TwoLinkArm, SocketTransport, 2>::receive_ids(&joints, can.sync_id);
-    let transport = SocketTransport::open(&iface, &ids)?;
+    let transport = SocketTransport::open(&iface, &setup.virtual_drive_receive_ids()?)?;
     let stop =
         ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
-    let mut vd = VirtualDrive::new(
-        transport,
-        &joints,
-        robot,
-        sensor,
-        period,
-        can.sync_id,
-        args.realtime,
-    )?
-    .with_plan(plan);
+    let mut vd = setup
+        .virtual_drive(transport, args.realtime)
+        .map_err(|e| e.in_file(path))?
+        .with_plan(plan);
     eprintln!(
         "ofpid virtual-drive: {} drives on {iface} (nodes {}), {} mode; Ctrl-C to stop",
-        joints.len(),
-        joints
+        can.joints.len(),
+        can.joints
             .iter()
             .map(|j| j.node_id.to_string())
             .collect::<Vec<_>>()
@@ -105,7 +87,8 @@ pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
         }
     );
     if args.realtime {
-        for w in ofpid_can::rt::apply(&ofpid_can::virtual_drive::realtime_settings(&can.realtime)) {
+        let rt = ofpid_can::virtual_drive::realtime_settings(&can.config.realtime);
+        for w in ofpid_can::rt::apply(&rt) {
             eprintln!("ofpid virtual-drive: warning: {w}");
         }
     }

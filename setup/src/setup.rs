@@ -1,0 +1,449 @@
+//! [`Setup`]: a [`Config`] resolved and validated once, and the builders of every part.
+//!
+//! Everything derived lives here and only here: the regulator (its sample period `T` is the
+//! one source of timing for the simulation, the driver and the virtual drive), the arm, the
+//! effective sensor and actuator models (with `[can]`, the bus's encoder quantisation,
+//! per-mille torque step and one sample of delay, derived from the drives and never written
+//! back into the [`Config`]), and the drives resolved to COB-IDs and scalings.
+
+use std::path::{Path, PathBuf};
+
+use ofpid_can::driver::{self, Driver, DriverSettings};
+use ofpid_can::telemetry::{TelemetryOptions, TelemetrySender};
+use ofpid_can::transport::Transport;
+use ofpid_can::virtual_drive::VirtualDrive;
+use ofpid_can::{sim, CanConfig, JointSetup};
+use ofpid_core::{Regulator, RegulatorConfig};
+use ofpid_plant::{
+    ActuatorConfig, ClosedLoop, RobotSim, Sensor, SensorConfig, SimError, SimResult, SimSettings,
+    TwoLinkArm,
+};
+
+use crate::config::Config;
+use crate::error::SetupError;
+
+/// Joints of the configured robot (the paper's two-link arm).
+pub const JOINTS: usize = 2;
+
+/// A configuration resolved and validated once: what every front end and test builds from.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    config: Config,
+    regulator: Regulator<JOINTS>,
+    arm: TwoLinkArm,
+    sensor: SensorConfig,
+    actuator: ActuatorConfig<JOINTS>,
+    can: Option<CanSetup>,
+}
+
+/// The `[can]` section resolved: the drives in joint order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CanSetup {
+    /// The section as written.
+    pub config: CanConfig,
+    /// Each joint's drive: node id, COB-IDs, PDO layouts, scaling.
+    pub joints: Vec<JointSetup>,
+}
+
+impl Setup {
+    /// Validates every section of `config` and derives the parts; the error names the
+    /// section and the field.
+    pub fn new(config: Config) -> Result<Self, SetupError> {
+        let regulator =
+            Regulator::new(config.controller).map_err(SimError::config("controller"))?;
+        let arm = TwoLinkArm::new(config.plant).map_err(SimError::config("plant"))?;
+        config
+            .sensor
+            .validate()
+            .map_err(SimError::config("sensor"))?;
+        config
+            .actuator
+            .validate()
+            .map_err(SimError::config("actuator"))?;
+        config
+            .simulation
+            .validate()
+            .map_err(SimError::config("simulation"))?;
+        let period = config.controller.sample_period;
+        let (sensor, actuator, can) = match &config.can {
+            None => (config.sensor, config.actuator, None),
+            Some(can) => {
+                let joints = can.resolve(JOINTS, period)?;
+                // A bus quantises positions to encoder counts and torques to per mille of
+                // rated torque, with one sample of delay: simulate exactly that.
+                let (sensor, actuator) =
+                    sim::bus_models(can, period, &config.sensor, &config.actuator)?;
+                let can = CanSetup {
+                    config: can.clone(),
+                    joints,
+                };
+                (sensor, actuator, Some(can))
+            }
+        };
+        Ok(Setup {
+            config,
+            regulator,
+            arm,
+            sensor,
+            actuator,
+            can,
+        })
+    }
+
+    /// Reads, parses and resolves a configuration file; errors name the file.
+    pub fn load(path: &Path) -> Result<Self, SetupError> {
+        Self::new(Config::load(path)?).map_err(|e| e.in_file(path))
+    }
+
+    /// Parses and resolves TOML text.
+    pub fn parse(text: &str) -> Result<Self, SetupError> {
+        Self::new(Config::parse(text)?)
+    }
+
+    /// The configuration as written (no derived values).
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The regulator's settings.
+    pub fn controller(&self) -> &RegulatorConfig<JOINTS> {
+        &self.config.controller
+    }
+
+    /// The sample period `T` (s): the one period of the simulation, the driver and the
+    /// virtual drive.
+    pub fn period(&self) -> f64 {
+        self.config.controller.sample_period
+    }
+
+    /// A fresh regulator (sample k = 0).
+    pub fn regulator(&self) -> Regulator<JOINTS> {
+        self.regulator.clone()
+    }
+
+    /// The arm.
+    pub fn arm(&self) -> TwoLinkArm {
+        self.arm
+    }
+
+    /// The sensor model the simulation uses: `[sensor]`, with the bus's encoder with `[can]`.
+    pub fn sensor(&self) -> &SensorConfig {
+        &self.sensor
+    }
+
+    /// The actuator model the simulation uses: `[actuator]`, or the bus's with `[can]`.
+    pub fn actuator(&self) -> &ActuatorConfig<JOINTS> {
+        &self.actuator
+    }
+
+    /// Duration, initial state and substep.
+    pub fn simulation(&self) -> &SimSettings<JOINTS> {
+        &self.config.simulation
+    }
+
+    /// The arm at the configured initial state, integrated with the configured substep.
+    pub fn robot(&self) -> RobotSim<TwoLinkArm, JOINTS> {
+        let s = &self.config.simulation;
+        RobotSim::new(self.arm, s.initial_state())
+            .and_then(|r| r.with_substep(s.substep))
+            // both were validated in `new`
+            .expect("validated initial state and substep")
+    }
+
+    /// The closed loop at t = 0 with measurement noise amplitude `noise` (rad) instead of
+    /// the configured one (the noise-free and noisy cases of the paper).
+    pub fn closed_loop(&self, noise: f64) -> Result<ClosedLoop<TwoLinkArm, JOINTS>, SimError> {
+        let sensor = SensorConfig {
+            noise,
+            ..self.sensor
+        };
+        let sensor = Sensor::new(sensor).map_err(SimError::config("sensor"))?;
+        let actuator =
+            ofpid_plant::Actuator::new(self.actuator).map_err(SimError::config("actuator"))?;
+        Ok(ClosedLoop::new(
+            self.regulator(),
+            self.robot(),
+            sensor,
+            actuator,
+        ))
+    }
+
+    /// Simulates the closed loop with noise amplitude `noise` (rad) for `duration` (s,
+    /// default the configured one): samples at t = 0, T, ..., duration, and their metrics.
+    pub fn simulate(
+        &self,
+        noise: f64,
+        duration: Option<f64>,
+    ) -> Result<SimResult<JOINTS>, SimError> {
+        let settings = SimSettings {
+            duration: duration.unwrap_or(self.config.simulation.duration),
+            ..self.config.simulation
+        };
+        let sensor = SensorConfig {
+            noise,
+            ..self.sensor
+        };
+        ofpid_plant::simulate(
+            &self.config.controller,
+            self.arm,
+            &sensor,
+            &self.actuator,
+            &settings,
+        )
+    }
+
+    /// The drives, or an error saying that `what` needs them.
+    pub fn can(&self, what: &'static str) -> Result<&CanSetup, SetupError> {
+        self.can.as_ref().ok_or(SetupError::NoCan(what))
+    }
+
+    /// Checks that the setup may drive hardware: a `[can]` section, and a per-joint
+    /// `controller.torque_limit` (N m) that every drive can command (safety).
+    pub fn check_drivable(&self) -> Result<&CanSetup, SetupError> {
+        let can = self.can("`ofpid drive` needs the drives")?;
+        driver::check_torque_limit(self.config.controller.torque_limit.as_ref(), &can.joints)?;
+        Ok(can)
+    }
+
+    /// The driver's timing and safety settings, derived from the regulator's `T` and
+    /// `[can]`; `duration` (s) ends the run after the samples 0, T, ..., duration.
+    pub fn driver_settings(
+        &self,
+        lockstep: bool,
+        duration: Option<f64>,
+    ) -> Result<DriverSettings, SetupError> {
+        let can = self.can("the driver needs the drives")?;
+        Ok(DriverSettings::new(
+            &can.config,
+            self.period(),
+            lockstep,
+            duration,
+        )?)
+    }
+
+    /// CAN IDs the driver receives (kernel filter of its socket).
+    pub fn driver_receive_ids(&self) -> Result<Vec<u16>, SetupError> {
+        Ok(driver::receive_ids(
+            &self.can("the driver needs the drives")?.joints,
+        ))
+    }
+
+    /// The telemetry of a driver run on `iface`: candump log and CSV files.
+    pub fn telemetry_options(
+        &self,
+        iface: &str,
+        log: Option<PathBuf>,
+        csv: Option<PathBuf>,
+    ) -> TelemetryOptions {
+        TelemetryOptions {
+            iface: iface.into(),
+            log,
+            csv,
+            period: self.period(),
+            print_events: true,
+            restart_on_bus_off: self
+                .can
+                .as_ref()
+                .is_some_and(|c| c.config.restart_on_bus_off),
+        }
+    }
+
+    /// The driver over `transport` (filtered to [`Setup::driver_receive_ids`]), after
+    /// [`Setup::check_drivable`].
+    pub fn driver<T: Transport>(
+        &self,
+        transport: T,
+        settings: DriverSettings,
+        telemetry: TelemetrySender<JOINTS>,
+    ) -> Result<Driver<T, JOINTS>, SetupError> {
+        let can = self.check_drivable()?;
+        Ok(Driver::new(
+            transport,
+            &can.joints,
+            self.regulator(),
+            settings,
+            telemetry,
+        )?)
+    }
+
+    /// CAN IDs the virtual drive receives.
+    pub fn virtual_drive_receive_ids(&self) -> Result<Vec<u16>, SetupError> {
+        let can = self.can("the virtual drive emulates the drives")?;
+        Ok(VirtualDrive::<
+            TwoLinkArm,
+            ofpid_can::transport::SocketTransport,
+            JOINTS,
+        >::receive_ids(&can.joints, can.config.sync_id))
+    }
+
+    /// The drives emulated over `transport` with the configured arm and sensor: one period
+    /// per SYNC (lock-step), or with the wall clock (`realtime`).
+    pub fn virtual_drive<T: Transport>(
+        &self,
+        transport: T,
+        realtime: bool,
+    ) -> Result<VirtualDrive<TwoLinkArm, T, JOINTS>, SetupError> {
+        let can = self.can("the virtual drive emulates the drives")?;
+        let sensor = Sensor::new(self.sensor).map_err(SimError::config("sensor"))?;
+        VirtualDrive::new(
+            transport,
+            &can.joints,
+            self.robot(),
+            sensor,
+            self.period(),
+            can.config.sync_id,
+            realtime,
+        )
+        .map_err(SetupError::VirtualDrive)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ofpid_plant::ArmParams;
+
+    fn example() -> String {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/arm2-cia402.toml");
+        std::fs::read_to_string(p).unwrap()
+    }
+
+    #[test]
+    fn empty_file_is_the_paper_preset() {
+        let s = Setup::parse("").unwrap();
+        assert_eq!(*s.controller(), RegulatorConfig::paper());
+        assert_eq!(s.config().plant, ArmParams::paper());
+        assert!(s.can("test").is_err());
+    }
+
+    #[test]
+    fn round_trip() {
+        let mut c = Config::parse("").unwrap();
+        c.sensor.noise = 0.01;
+        assert_eq!(Config::parse(&c.to_toml()).unwrap(), c);
+    }
+
+    #[test]
+    fn errors_name_section_field_and_reason() {
+        let base = Config::parse("").unwrap().to_toml();
+        let cases = [
+            (
+                base.replace("theta3 = 0.102", "theta3 = \"heavy\""),
+                "[plant] theta3",
+                "invalid type",
+            ),
+            (
+                base.replace("theta3 = 0.102", "theta3 = -0.102"),
+                "[plant] theta3",
+                "must be finite and > 0",
+            ),
+            (
+                base.replace("theta3 = 0.102", "theta33 = 0.102"),
+                "theta33",
+                "unknown field",
+            ),
+            (
+                base.replace("lambda = 1.0", "lambda = 0.0"),
+                "[controller] lambda",
+                "> 0",
+            ),
+            (
+                base.replace("kd = [20.0, 15.0]", "kd = [20.0]"),
+                "[controller] kd",
+                "",
+            ),
+            (
+                base.replace("duration = 10.0", "duration = -1.0"),
+                "[simulation] duration",
+                "> 0",
+            ),
+            (
+                format!("{base}\n[sensors]\nnoise = 1.0\n"),
+                "sensors",
+                "unknown field",
+            ),
+        ];
+        for (text, field, reason) in cases {
+            let e = Setup::parse(&text).unwrap_err().to_string();
+            assert!(
+                e.contains(field) && e.contains(reason),
+                "want {field:?} / {reason:?} in: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn the_bus_models_are_derived_not_written_back() {
+        let text = example();
+        let s = Setup::parse(&text).unwrap();
+        let can = s.can("test").unwrap();
+        // derived: the encoder and the per-mille step of the drives, one sample of delay
+        assert_eq!(
+            s.sensor().counts_per_rad,
+            Some(can.joints[0].scaling.counts_per_rad)
+        );
+        assert_eq!(s.actuator().delay_samples, 1);
+        assert_eq!(
+            s.actuator().torque_step.unwrap()[1],
+            can.joints[1].scaling.nm_per_permille
+        );
+        // ... and the configuration stays as written: written out and read back, it
+        // resolves to the same setup
+        assert_eq!(s.config().sensor.counts_per_rad, None);
+        assert_eq!(s.config().actuator, Config::parse("").unwrap().actuator);
+        let again = Setup::parse(&s.config().to_toml()).unwrap();
+        assert_eq!(again.config(), s.config());
+        assert_eq!(again.sensor(), s.sensor());
+        assert_eq!(again.actuator(), s.actuator());
+    }
+
+    #[test]
+    fn the_driver_runs_at_the_regulators_period() {
+        let text = example().replace("sample_period = 0.001", "sample_period = 0.002");
+        let s = Setup::parse(&text).unwrap();
+        assert_eq!(s.period(), 0.002);
+        let d = s.driver_settings(true, Some(1.0)).unwrap();
+        assert_eq!(d.period_ns, 2_000_000);
+        assert_eq!(d.samples, Some(501));
+        assert_eq!(s.telemetry_options("vcan0", None, None).period, 0.002);
+    }
+
+    #[test]
+    fn commands_that_need_the_drives_say_so() {
+        let s = Setup::parse("").unwrap();
+        let e = s.check_drivable().unwrap_err().to_string();
+        assert!(e.contains("[can] section missing"), "{e}");
+        let e = s.driver_settings(false, None).unwrap_err().to_string();
+        assert!(e.contains("[can] section missing"), "{e}");
+    }
+
+    #[test]
+    fn hardware_needs_a_torque_limit() {
+        let text = example();
+        let line = text
+            .lines()
+            .find(|l| l.trim_start().starts_with("torque_limit"))
+            .unwrap()
+            .to_string();
+        let s = Setup::parse(&text.replace(&line, "")).unwrap();
+        let e = s.check_drivable().unwrap_err().to_string();
+        assert!(e.contains("controller.torque_limit: required"), "{e}");
+        // the simulation does not need one
+        assert!(s.simulate(0.0, Some(0.01)).is_ok());
+    }
+
+    #[test]
+    fn file_errors_name_the_file() {
+        let dir = std::env::temp_dir().join(format!("ofpid-setup-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("bad.toml");
+        std::fs::write(&p, "[controller]\nlambda = 0.0\n").unwrap();
+        let e = Setup::load(&p).unwrap_err().to_string();
+        assert!(e.starts_with(&p.display().to_string()), "{e}");
+        let e = Setup::load(&dir.join("missing.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("missing.toml: cannot read"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
