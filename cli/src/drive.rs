@@ -8,7 +8,7 @@ use clap::Args;
 use ofpid_can::driver::{self, Outcome};
 use ofpid_can::telemetry::spawn_writer;
 use ofpid_can::transport::SocketTransport;
-use ofpid_setup::{Setup, JOINTS};
+use ofpid_setup::{Setting, Setup, JOINTS};
 
 /// Arguments of `ofpid drive`.
 #[derive(Debug, Args)]
@@ -19,6 +19,9 @@ pub struct DriveArgs {
     /// Configuration file with a `[can]` section (see examples/arm2-cia402.toml).
     #[arg(long, value_name = "FILE.toml")]
     pub config: PathBuf,
+    /// Change one setting after the file, e.g. `--set can.watchdog_cycles=5` (repeatable).
+    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
+    pub set: Vec<Setting>,
     /// Running time from t = 0 (s) (until Ctrl-C without it).
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
@@ -40,7 +43,7 @@ pub struct DriveArgs {
 /// Runs `ofpid drive`.
 pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
     let path = &args.config;
-    let setup = Setup::load(path)?;
+    let setup = Setup::load_with(path, &args.set)?;
     // hardware is never driven without a per-joint torque limit (checked by --check too)
     let can = setup.check_drivable().map_err(|e| e.in_file(path))?;
     let settings = setup

@@ -13,7 +13,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use ofpid_core::Vector;
 use ofpid_plant::{Metrics, SimResult};
-use ofpid_setup::{Config, Setup};
+use ofpid_setup::{Config, Setting, Setup};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -21,12 +21,16 @@ use std::path::{Path, PathBuf};
 /// Arguments of `ofpid simulate`.
 #[derive(Debug, Args, Default)]
 pub struct SimulateArgs {
-    /// Built-in configuration to start from [default: paper].
-    #[arg(long, value_enum, conflicts_with = "config")]
+    /// Built-in configuration to start from (a `--config` file changes it) [default: paper].
+    #[arg(long, value_enum)]
     pub preset: Option<Preset>,
-    /// Configuration file (see `ofpid preset paper` for the format).
+    /// Configuration file: the settings it names change the preset (see `ofpid preset paper`
+    /// for every setting).
     #[arg(long, value_name = "FILE.toml")]
     pub config: Option<PathBuf>,
+    /// Change one setting after the file, e.g. `--set controller.lambda=0.5` (repeatable).
+    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
+    pub set: Vec<Setting>,
     /// Simulated time [s].
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub duration: Option<f64>,
@@ -141,9 +145,10 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
 
 /// The configuration after applying the command-line overrides, resolved.
 fn configure(args: &SimulateArgs) -> anyhow::Result<Setup> {
-    let mut cfg: Config = match &args.config {
-        Some(path) => Config::load(path)?,
-        None => args.preset.unwrap_or_default().config(),
+    let base = args.preset.unwrap_or_default().config();
+    let mut cfg = match &args.config {
+        Some(path) => Config::load_over(&base, path, &args.set)?,
+        None => Config::parse_over(&base, "", &args.set)?,
     };
     if let Some(d) = args.duration {
         cfg.simulation.duration = d;

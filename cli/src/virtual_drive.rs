@@ -7,7 +7,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use ofpid_can::transport::SocketTransport;
 use ofpid_can::virtual_drive::FaultPlan;
-use ofpid_setup::{Setup, JOINTS};
+use ofpid_setup::{Setting, Setup, JOINTS};
 
 /// Arguments of `ofpid virtual-drive`.
 #[derive(Debug, Args)]
@@ -18,6 +18,9 @@ pub struct VirtualDriveArgs {
     /// Configuration file with a `[can]` section (the same one `ofpid drive` uses).
     #[arg(long, value_name = "FILE.toml")]
     pub config: PathBuf,
+    /// Change one setting after the file, e.g. `--set can.watchdog_cycles=5` (repeatable).
+    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
+    pub set: Vec<Setting>,
     /// Advance the arm with the wall clock instead of one period per SYNC.
     #[arg(long)]
     pub realtime: bool,
@@ -41,7 +44,7 @@ pub struct VirtualDriveArgs {
 /// Runs `ofpid virtual-drive` until SIGINT/SIGTERM.
 pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
     let path = &args.config;
-    let setup = Setup::load(path)?;
+    let setup = Setup::load_with(path, &args.set)?;
     let can = setup
         .can("`ofpid virtual-drive` emulates the drives")
         .map_err(|e| e.in_file(path))?;

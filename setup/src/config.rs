@@ -10,8 +10,10 @@
 //! [can]          # ofpid_can::CanConfig: the drives (`ofpid drive`, `ofpid virtual-drive`)
 //! ```
 //!
-//! A missing section takes its default. This stage only parses: values are checked, and
-//! the bus models derived, by [`crate::Setup::new`]. A [`Config`] is never rewritten with
+//! The file changes a preset (the paper's, unless the command names another): a missing
+//! section or field keeps the preset's value, and `--set section.field=value` changes one
+//! more. This stage only parses: values are checked, and the bus models derived, by
+//! [`crate::Setup::new`]. A [`Config`] is never rewritten with
 //! derived values, so [`Config::to_toml`] gives back what the user wrote.
 
 use std::path::Path;
@@ -21,6 +23,8 @@ use ofpid_plant::{ActuatorConfig, ArmParams, SensorConfig, SimSettings};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{SetupError, TomlError};
+use crate::preset::Preset;
+use crate::setup::JOINTS;
 
 /// The whole configuration file, as written.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -48,24 +52,291 @@ pub struct Config {
 }
 
 impl Config {
-    /// Reads and parses a configuration file; errors name the file.
+    /// Reads a configuration file over the paper preset; errors name the file.
     pub fn load(path: &Path) -> Result<Self, SetupError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SetupError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::parse(&text).map_err(|e| e.in_file(path))
+        Self::load_over(&Preset::Paper.config(), path, &[])
     }
 
-    /// Parses TOML text (no validation: see [`crate::Setup::new`]); the error names the
-    /// section, the field and the line.
+    /// Reads a configuration file as changes to `base` (a preset), then applies `settings`
+    /// (`--set`). A file without any setting is refused: it would silently run `base`.
+    pub fn load_over(base: &Config, path: &Path, settings: &[Setting]) -> Result<Self, SetupError> {
+        let text = std::fs::read_to_string(path).map_err(|error| SetupError::Read {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        if toml::from_str::<toml::Table>(&text).is_ok_and(|t| t.is_empty()) {
+            return Err(SetupError::Empty.in_file(path));
+        }
+        Self::parse_over(base, &text, settings).map_err(|e| e.in_file(path))
+    }
+
+    /// Parses TOML text over the paper preset (no value checks: see [`crate::Setup::new`]);
+    /// the error names the section, the field and the line.
     pub fn parse(text: &str) -> Result<Self, SetupError> {
-        toml::from_str(text).map_err(|e| SetupError::Toml(TomlError::locate(text, &e)))
+        Self::parse_over(&Preset::Paper.config(), text, &[])
+    }
+
+    /// Parses TOML text as changes to `base`, then applies `settings`.
+    ///
+    /// Each section of `text` changes only the fields it names (`[controller] lambda = 0.5`
+    /// alone keeps every other gain of `base`); `[can]` is taken whole. Per-joint arrays
+    /// must have one value per joint of `base`.
+    pub fn parse_over(base: &Config, text: &str, settings: &[Setting]) -> Result<Self, SetupError> {
+        let user: toml::Table =
+            toml::from_str(text).map_err(|e| SetupError::Toml(TomlError::locate(text, &e)))?;
+        let mut merged = toml::Table::try_from(base).expect("a Config is a TOML table");
+        for (section, value) in user {
+            overlay(&mut merged, section, value, Some(text))?;
+        }
+        for s in settings {
+            let mut value = s.value.clone();
+            for key in s.path[1..].iter().rev() {
+                let mut t = toml::Table::new();
+                t.insert(key.clone(), value);
+                value = toml::Value::Table(t);
+            }
+            overlay(&mut merged, s.path[0].clone(), value, None)?;
+        }
+        serde_path_to_error::deserialize(toml::Value::Table(merged)).map_err(|e| {
+            let path = e.path().to_string();
+            let reason = e.into_inner().message().trim().to_string();
+            SetupError::Toml(located(text, &path, reason))
+        })
     }
 
     /// The configuration as TOML text (it parses back to the same value).
     pub fn to_toml(&self) -> String {
         // every field is a number, a bool, a string or an array of them
         toml::to_string(self).expect("a Config always serialises to TOML")
+    }
+}
+
+/// `--set SECTION.FIELD=VALUE`: one setting changed after the file is read, as FMPy's start
+/// values change an FMU's parameters. `VALUE` is TOML (`0.5`, `[1.0, 2.0]`, `true`, `"x"`);
+/// a bare word is a string (`--set controller.discretisation=tustin`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Setting {
+    /// Section, then field (and sub-table) names.
+    pub path: Vec<String>,
+    /// The new value.
+    pub value: toml::Value,
+}
+
+impl std::str::FromStr for Setting {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (key, value) = s
+            .split_once('=')
+            .ok_or_else(|| format!("{s:?}: expected SECTION.FIELD=VALUE"))?;
+        let path: Vec<String> = key
+            .trim()
+            .split('.')
+            .map(|k| k.trim().to_string())
+            .collect();
+        if path.len() < 2 || path.iter().any(String::is_empty) {
+            return Err(format!(
+                "{key:?}: expected SECTION.FIELD, e.g. controller.lambda"
+            ));
+        }
+        let value = value.trim();
+        let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+            Ok(mut t) => t.remove("v").expect("the key just parsed"),
+            Err(_) if !value.is_empty() && !value.contains(['"', '[', ']', '{', '}', '=']) => {
+                toml::Value::String(value.to_string())
+            }
+            Err(_) => return Err(format!("{value:?}: not a TOML value")),
+        };
+        Ok(Setting { path, value })
+    }
+}
+
+/// Puts `value` at `merged[section]`: tables field by field (the file changes the preset's
+/// fields it names), `[can]` and plain values whole.
+fn overlay(
+    merged: &mut toml::Table,
+    section: String,
+    value: toml::Value,
+    text: Option<&str>,
+) -> Result<(), SetupError> {
+    match (merged.get_mut(&section), value) {
+        (Some(toml::Value::Table(base)), toml::Value::Table(user)) if section != "can" => {
+            for (field, v) in user {
+                if let (Some(toml::Value::Array(b)), toml::Value::Array(u)) = (base.get(&field), &v)
+                {
+                    if b.len() == JOINTS && u.len() != JOINTS {
+                        let n = u.len();
+                        let reason = format!(
+                            "{n} value{} given, expected {JOINTS}: one per joint, and the arm has {JOINTS} joints",
+                            if n == 1 { "" } else { "s" }
+                        );
+                        let at = format!("{section}.{field}");
+                        return Err(SetupError::Toml(located(text.unwrap_or(""), &at, reason)));
+                    }
+                }
+                base.insert(field, v);
+            }
+        }
+        (_, v) => {
+            merged.insert(section, v);
+        }
+    }
+    Ok(())
+}
+
+/// A deserialisation error at `path` (`plant.theta3`, `controller.kp[1]`) located in `text`.
+fn located(text: &str, path: &str, reason: String) -> TomlError {
+    let (section, field) = match path.split_once('.') {
+        Some((s, f)) => (s.to_string(), Some(f.to_string())),
+        None if path.is_empty() || path == "?" => ("top level".to_string(), None),
+        None => (path.to_string(), None),
+    };
+    let key = field
+        .as_deref()
+        .map(|f| f.split(['.', '[']).next().unwrap_or(f).to_string());
+    // the field's name is in the reason already for unknown fields
+    let field = field.filter(|f| !reason.contains(&format!("`{f}`")));
+    TomlError {
+        line: find_line(text, &section, key.as_deref()),
+        section: Some(section),
+        field,
+        reason,
+    }
+}
+
+/// 1-based line of `key` in table `[section]` of `text` (of the header without a key).
+fn find_line(text: &str, section: &str, key: Option<&str>) -> Option<usize> {
+    let mut current = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let l = line.split('#').next().unwrap_or("").trim();
+        if let Some(h) = l.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
+            current = h.trim_matches(['[', ']']).trim().to_string();
+            if key.is_none() && current == section {
+                return Some(i + 1);
+            }
+            continue;
+        }
+        if let (Some(k), Some((lhs, _))) = (key, l.split_once('=')) {
+            if current == section && lhs.trim() == k {
+                return Some(i + 1);
+            }
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn err(text: &str) -> String {
+        Config::parse(text).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn a_partial_section_changes_only_its_fields() {
+        let c = Config::parse("[controller]\nlambda = 0.5\n").unwrap();
+        let paper = Preset::Paper.config();
+        assert_eq!(c.controller.lambda, 0.5);
+        assert_eq!(c.controller.kp, paper.controller.kp);
+        assert_eq!(c.controller.sample_period, paper.controller.sample_period);
+        assert_eq!(c.plant, paper.plant);
+        // over another preset, its values are kept
+        let kp150 = Preset::PaperKp150.config();
+        let c = Config::parse_over(&kp150, "[plant]\ncoulomb = false\n", &[]).unwrap();
+        assert_eq!(c.controller.kp, kp150.controller.kp);
+        assert!(!c.plant.coulomb);
+    }
+
+    #[test]
+    fn a_per_joint_array_of_the_wrong_length_names_the_joint_count() {
+        for n in [1, 3, 7] {
+            let values = vec!["0.1"; n].join(", ");
+            let e = err(&format!(
+                "# a comment\n[controller]\nsetpoint = [{values}]\n"
+            ));
+            assert!(
+                e.contains("[controller] setpoint")
+                    && e.contains(&format!("given, expected 2"))
+                    && e.contains("2 joints")
+                    && e.contains("(line 3)"),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn type_and_name_errors_point_at_the_line() {
+        let e = err("[plant]\ncoulomb = true\ntheta3 = \"heavy\"\n");
+        assert!(
+            e.contains("[plant] theta3: invalid type") && e.contains("(line 3)"),
+            "{e}"
+        );
+        let e = err("[sensor]\n\nnoize = 0.1\n");
+        assert!(
+            e.contains("[sensor]") && e.contains("unknown field `noize`") && e.contains("(line 3)"),
+            "{e}"
+        );
+        let e = err("[sensors]\nnoise = 0.1\n");
+        assert!(e.contains("unknown field `sensors`"), "{e}");
+        let e = err("[plant\n");
+        assert!(e.contains("(line 1)"), "{e}");
+    }
+
+    #[test]
+    fn settings_change_one_field_after_the_file() {
+        let sets: Vec<Setting> = [
+            "controller.lambda=0.25",
+            "controller.kd=[1.0, 2.0]",
+            "plant.coulomb=false",
+        ]
+        .iter()
+        .map(|s| s.parse().unwrap())
+        .collect();
+        let c = Config::parse_over(
+            &Preset::Paper.config(),
+            "[controller]\nlambda = 0.5\n",
+            &sets,
+        )
+        .unwrap();
+        assert_eq!(c.controller.lambda, 0.25);
+        assert_eq!(c.controller.kd.as_slice(), [1.0, 2.0]);
+        assert!(!c.plant.coulomb);
+        let s: Setting = "controller.discretisation=tustin".parse().unwrap();
+        assert_eq!(s.value, toml::Value::String("tustin".into()));
+        for bad in [
+            "lambda=1",
+            "controller.=1",
+            "controller.lambda",
+            "controller.lambda=[1,",
+        ] {
+            assert!(bad.parse::<Setting>().is_err(), "{bad}");
+        }
+        let unknown: Setting = "controller.lambdaa=1.0".parse().unwrap();
+        let e = Config::parse_over(&Preset::Paper.config(), "", &[unknown])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("unknown field `lambdaa`"), "{e}");
+        let short: Setting = "controller.kd=[1.0]".parse().unwrap();
+        let e = Config::parse_over(&Preset::Paper.config(), "", &[short])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("[controller] kd: 1 value given, expected 2"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn an_empty_file_is_refused() {
+        let dir = std::env::temp_dir().join(format!("ofpid-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, text) in [("empty.toml", ""), ("comments.toml", "# nothing\n\n")] {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            let e = Config::load(&p).unwrap_err().to_string();
+            assert!(e.contains(name) && e.contains("no settings"), "{e}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -12,15 +12,15 @@ use ofpid_plant::SimError;
 #[derive(Debug, thiserror::Error)]
 pub enum SetupError {
     /// The file cannot be read.
-    #[error("{}: cannot read: {source}", path.display())]
+    #[error("{}: cannot read: {error}", path.display())]
     Read {
         /// The file.
         path: PathBuf,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (not a `source`: the message already says it, once).
+        error: std::io::Error,
     },
     /// The text is not valid TOML, or a value has the wrong type or name.
-    #[error("{0}")]
+    #[error(transparent)]
     Toml(#[from] TomlError),
     /// A section's value is refused (`[plant] theta3 = -1: must be finite and > 0`).
     #[error(transparent)]
@@ -28,6 +28,9 @@ pub enum SetupError {
     /// The `[can]` section is refused (`can.joints[1].node_id: ...`).
     #[error(transparent)]
     Can(#[from] CanConfigError),
+    /// The file holds no setting at all (it would silently run the preset).
+    #[error("no settings in the file (an empty configuration would run the preset unchanged; use --preset for that)")]
+    Empty,
     /// A command needs the `[can]` section and the file has none.
     #[error("[can] section missing: {0}")]
     NoCan(&'static str),
@@ -35,12 +38,12 @@ pub enum SetupError {
     #[error("virtual drive: {0}")]
     VirtualDrive(std::io::Error),
     /// One of the above, in a file.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     InFile {
         /// The configuration file.
         path: PathBuf,
         /// What is wrong in it.
-        source: Box<SetupError>,
+        error: Box<SetupError>,
     },
 }
 
@@ -51,7 +54,7 @@ impl SetupError {
             e @ (SetupError::Read { .. } | SetupError::InFile { .. }) => e,
             e => SetupError::InFile {
                 path: path.into(),
-                source: Box::new(e),
+                error: Box::new(e),
             },
         }
     }

@@ -121,3 +121,69 @@ fn a_bad_config_names_the_file_and_the_field() {
         );
     }
 }
+
+/// Runs `ofpid simulate ARGS` noise-free for 0.2 s in `dir` and returns the CSV text.
+fn simulate_csv(dir: &std::path::Path, args: &[&str]) -> String {
+    let csv = dir.join("run.csv");
+    let out = Command::new(ofpid_bin())
+        .arg("simulate")
+        .args(args)
+        .args(["--duration", "0.2", "--noise", "0", "--csv"])
+        .arg(&csv)
+        .arg("--out-dir")
+        .arg(dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::fs::read_to_string(&csv).unwrap()
+}
+
+#[test]
+fn a_partial_file_and_set_change_the_preset_field_by_field() {
+    let dir = scratch_dir("partial-config");
+    let partial = dir.join("lambda.toml");
+    std::fs::write(&partial, "[controller]\nlambda = 0.5\n").unwrap();
+    let p = partial.to_str().unwrap();
+    let preset = simulate_csv(&dir, &[]);
+    let from_file = simulate_csv(&dir, &["--config", p]);
+    let from_set = simulate_csv(&dir, &["--set", "controller.lambda=0.5"]);
+    // the file's one field changes the run, and --set gives exactly the same change
+    assert_ne!(from_file, preset);
+    assert_eq!(from_file, from_set);
+    // a --set after the file wins; a file over another preset keeps that preset's gains
+    let back = simulate_csv(&dir, &["--config", p, "--set", "controller.lambda=1.0"]);
+    assert_eq!(back, preset);
+    let kp150 = simulate_csv(&dir, &["--preset", "paper-kp150"]);
+    let kp150_file = simulate_csv(&dir, &["--preset", "paper-kp150", "--config", p]);
+    assert_ne!(kp150_file, kp150);
+    assert_ne!(kp150_file, from_file);
+}
+
+#[test]
+fn a_wrong_joint_count_or_an_empty_file_is_explained() {
+    let dir = scratch_dir("joint-count");
+    let cases = [
+        (
+            "three.toml",
+            "[controller]\nsetpoint = [0.1, 0.2, 0.3]\n",
+            "[controller] setpoint: 3 values given, expected 2",
+        ),
+        ("empty.toml", "# nothing here\n", "no settings"),
+    ];
+    for (name, text, want) in cases {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        let out = Command::new(ofpid_bin())
+            .args(["simulate", "--config"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{name} accepted");
+        assert!(stderr.contains(name) && stderr.contains(want), "{stderr}");
+    }
+}
