@@ -257,7 +257,7 @@ mod tests {
             ));
             assert!(
                 e.contains("[controller] setpoint")
-                    && e.contains(&format!("given, expected 2"))
+                    && e.contains("given, expected 2")
                     && e.contains("2 joints")
                     && e.contains("(line 3)"),
                 "{e}"
