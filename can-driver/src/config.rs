@@ -6,7 +6,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::canopen::{self, objects, MapEntry, PdoLayout};
+use crate::canopen::{self, objects, MapEntry, MappingError, PdoLayout};
 use crate::scaling::JointScaling;
 
 /// `[can]`: the drives on the bus and how the driver runs them.
@@ -127,21 +127,118 @@ fn default_tpdo_mapping() -> Vec<u32> {
     vec![objects::STATUSWORD.0, objects::POSITION_ACTUAL.0]
 }
 
-/// A config value that was refused; `field` is its path, e.g. `can.joints[0].node_id`.
+/// A config value that was refused: the field's path (e.g. `can.joints[0].node_id`) and what
+/// is wrong with it. Displays as `field: reason`.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
-#[error("{field}: {reason}")]
+#[error("{field}: {kind}")]
 pub struct CanConfigError {
     /// Path of the field.
     pub field: String,
     /// What is wrong with it.
-    pub reason: String,
+    pub kind: CanConfigErrorKind,
 }
 
-fn err(field: impl Into<String>, reason: impl Into<String>) -> CanConfigError {
-    CanConfigError {
-        field: field.into(),
-        reason: reason.into(),
+impl CanConfigError {
+    /// The error for `field`.
+    pub fn new(field: impl Into<String>, kind: CanConfigErrorKind) -> CanConfigError {
+        CanConfigError {
+            field: field.into(),
+            kind,
+        }
     }
+
+    /// A value outside what `field` allows; `requirement` says what is allowed.
+    pub fn invalid(field: impl Into<String>, requirement: &'static str) -> CanConfigError {
+        CanConfigError::new(field, CanConfigErrorKind::Invalid { requirement })
+    }
+
+    /// What is wrong, as text (the part of the message after the field).
+    pub fn reason(&self) -> String {
+        self.kind.to_string()
+    }
+}
+
+/// Why a config value was refused (the `reason` half of a [`CanConfigError`]).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum CanConfigErrorKind {
+    /// The value is outside the field's range; `requirement` says what is allowed.
+    #[error("{requirement}")]
+    Invalid {
+        /// e.g. "must be 1..=127"
+        requirement: &'static str,
+    },
+    /// The number of drives does not match the controller's joints.
+    #[error("{drives} drives configured, the controller has {joints} joints")]
+    JointCount {
+        /// drives configured
+        drives: usize,
+        /// controller joints
+        joints: usize,
+    },
+    /// A PDO COB-ID that is no usable 11-bit identifier (0, > 0x7FF or SYNC's).
+    #[error("0x{id:03X} is not a usable 11-bit PDO COB-ID")]
+    UnusableCobId {
+        /// the COB-ID
+        id: u16,
+    },
+    /// A COB-ID that another object on the bus uses too.
+    #[error("COB-ID 0x{id:03X} is also used by {other}")]
+    CobIdInUse {
+        /// the COB-ID
+        id: u16,
+        /// the field of the other user
+        other: String,
+    },
+    /// A PDO mapping that is malformed or lacks an object the driver needs.
+    #[error(transparent)]
+    Mapping(#[from] MappingError),
+    /// The encoder scaling would decode some position actual to a non-finite angle.
+    #[error("counts_per_rev * gear_ratio = {counts_per_turn} counts per joint turn: out of range")]
+    CountsOutOfRange {
+        /// counts per joint revolution
+        counts_per_turn: f64,
+    },
+    /// The torque scaling (N m per mille) is not finite.
+    #[error("rated_torque * gear_ratio is out of range (N m per mille not finite)")]
+    TorqueScaleOutOfRange,
+    /// The simulated sensor needs one resolution for all joints.
+    #[error(
+        "the simulated sensor has one resolution for all joints: counts_per_rev * gear_ratio must be equal"
+    )]
+    UnequalResolution,
+    /// A `[sensor]` / `[actuator]` setting that the bus defines by itself.
+    #[error("{remedy}")]
+    DefinedByBus {
+        /// where the value comes from, and what to do
+        remedy: &'static str,
+    },
+    /// Driving hardware without a per-joint torque limit.
+    #[error(
+        "required by ofpid drive (safety): the largest torque per joint (N m), e.g. torque_limit = [{}]",
+        vec!["300.0"; *joints].join(", ")
+    )]
+    TorqueLimitMissing {
+        /// joints of the controller (for the example)
+        joints: usize,
+    },
+    /// A torque limit that is not positive or exceeds what the drive can command.
+    #[error(
+        "{limit} N m: must be > 0 and at most {max} N m, the largest torque joint {}'s drive can command (32767 per mille of rated_torque * gear_ratio)",
+        joint + 1
+    )]
+    TorqueLimitOutOfRange {
+        /// joint index (0-based)
+        joint: usize,
+        /// the configured limit (N m)
+        limit: f64,
+        /// the largest torque the drive can command (N m)
+        max: f64,
+    },
+}
+
+fn err(field: impl Into<String>, requirement: &'static str) -> CanConfigError {
+    CanConfigError::invalid(field, requirement)
 }
 
 /// One joint's drive, validated and resolved to COB-IDs, PDO layouts and scaling.
@@ -168,12 +265,12 @@ impl CanConfig {
     /// resolves every drive.
     pub fn resolve(&self, joints: usize, period: f64) -> Result<Vec<JointSetup>, CanConfigError> {
         if self.joints.len() != joints {
-            return Err(err(
+            return Err(CanConfigError::new(
                 "can.joints",
-                format!(
-                    "{} drives configured, the controller has {joints} joints",
-                    self.joints.len()
-                ),
+                CanConfigErrorKind::JointCount {
+                    drives: self.joints.len(),
+                    joints,
+                },
             ));
         }
         if !(period.is_finite() && period > 0.0) {
@@ -234,41 +331,40 @@ impl CanConfig {
             let tpdo_id = j.tpdo_id.unwrap_or(canopen::default_tpdo_id(1, j.node_id));
             for (name, id) in [("rpdo_id", rpdo_id), ("tpdo_id", tpdo_id)] {
                 if id == 0 || id > 0x7FF || id == self.sync_id {
-                    return Err(err(
+                    return Err(CanConfigError::new(
                         f(name),
-                        format!("0x{id:03X} is not a usable 11-bit PDO COB-ID"),
+                        CanConfigErrorKind::UnusableCobId { id },
                     ));
                 }
             }
             let layout = |name: &str, raw: &[u32]| {
                 let entries: Vec<MapEntry> = raw.iter().map(|&r| MapEntry(r)).collect();
-                PdoLayout::new(&entries).map_err(|e| err(f(name), e.to_string()))
+                PdoLayout::new(&entries).map_err(|e| CanConfigError::new(f(name), e.into()))
             };
             let rpdo = layout("rpdo_mapping", &j.rpdo_mapping)?;
             rpdo.require(objects::CONTROLWORD, "controlword")
                 .and_then(|_| rpdo.require(objects::TARGET_TORQUE, "target torque"))
-                .map_err(|e| err(f("rpdo_mapping"), e.to_string()))?;
+                .map_err(|e| CanConfigError::new(f("rpdo_mapping"), e.into()))?;
             let tpdo = layout("tpdo_mapping", &j.tpdo_mapping)?;
             tpdo.require(objects::STATUSWORD, "statusword")
                 .and_then(|_| tpdo.require(objects::POSITION_ACTUAL, "position actual"))
-                .map_err(|e| err(f("tpdo_mapping"), e.to_string()))?;
+                .map_err(|e| CanConfigError::new(f("tpdo_mapping"), e.into()))?;
             // every i32 position actual must decode to a finite angle and every per-mille
             // value to a finite torque (no NaN or infinity reaches the regulator or the log)
             let scaling = JointScaling::new(j.counts_per_rev, j.gear_ratio, j.rated_torque);
             let c = scaling.counts_per_rad;
             if !(c.is_normal() && (f64::from(i32::MIN) / c).is_finite()) {
-                return Err(err(
+                return Err(CanConfigError::new(
                     f("gear_ratio"),
-                    format!(
-                        "counts_per_rev * gear_ratio = {} counts per joint turn: out of range",
-                        f64::from(j.counts_per_rev) * j.gear_ratio
-                    ),
+                    CanConfigErrorKind::CountsOutOfRange {
+                        counts_per_turn: f64::from(j.counts_per_rev) * j.gear_ratio,
+                    },
                 ));
             }
             if !(scaling.nm_per_permille.is_normal() && scaling.max_torque().is_finite()) {
-                return Err(err(
+                return Err(CanConfigError::new(
                     f("rated_torque"),
-                    "rated_torque * gear_ratio is out of range (N m per mille not finite)",
+                    CanConfigErrorKind::TorqueScaleOutOfRange,
                 ));
             }
             out.push(JointSetup {
@@ -297,9 +393,12 @@ impl CanConfig {
         }
         for (k, (id, name)) in ids.iter().enumerate() {
             if let Some((_, other)) = ids[..k].iter().find(|(o, _)| o == id) {
-                return Err(err(
+                return Err(CanConfigError::new(
                     name.clone(),
-                    format!("COB-ID 0x{id:03X} is also used by {other}"),
+                    CanConfigErrorKind::CobIdInUse {
+                        id: *id,
+                        other: other.clone(),
+                    },
                 ));
             }
         }
@@ -377,7 +476,8 @@ mod tests {
         b.joints[0].tpdo_mapping = vec![0x60410010];
         let e = b.resolve(2, 1e-3).unwrap_err();
         assert_eq!(e.field, "can.joints[0].tpdo_mapping");
-        assert!(e.reason.contains("0x6064"), "{e}");
+        assert!(e.reason().contains("0x6064"), "{e}");
+        assert!(matches!(e.kind, CanConfigErrorKind::Mapping(_)), "{e:?}");
         let mut b = c.clone();
         b.joints[0].rpdo_id = Some(0x080);
         assert_eq!(

@@ -26,7 +26,7 @@ use ofpid_core::{Regulator, StepError, Vector};
 use socketcan::CanFrame;
 
 use crate::canopen;
-use crate::config::{CanConfig, CanConfigError, JointSetup};
+use crate::config::{CanConfig, CanConfigError, CanConfigErrorKind, JointSetup};
 use crate::errframe::BusError;
 use crate::protocol::{Cia402Drive, DriveCommand, DriveEvent, DriveProtocol, DriveStatus};
 use crate::rt::{monotonic_ns, realtime_ns, sleep_until};
@@ -68,10 +68,10 @@ impl DriverSettings {
     ) -> Result<Self, CanConfigError> {
         if let Some(d) = duration {
             if !(d.is_finite() && d >= 0.0) {
-                return Err(CanConfigError {
-                    field: "--duration".into(),
-                    reason: "must be finite and >= 0 s".into(),
-                });
+                return Err(CanConfigError::invalid(
+                    "--duration",
+                    "must be finite and >= 0 s",
+                ));
             }
         }
         let ns = |s: f64| (s * 1e9).round() as u64;
@@ -98,27 +98,23 @@ pub fn check_torque_limit<const N: usize>(
     joints: &[JointSetup],
 ) -> Result<(), CanConfigError> {
     let Some(limit) = limit else {
-        return Err(CanConfigError {
-            field: "controller.torque_limit".into(),
-            reason: format!(
-                "required by ofpid drive (safety): the largest torque per joint (N m), \
-                 e.g. torque_limit = [{}]",
-                vec!["300.0"; N].join(", ")
-            ),
-        });
+        return Err(CanConfigError::new(
+            "controller.torque_limit",
+            CanConfigErrorKind::TorqueLimitMissing { joints: N },
+        ));
     };
     for (j, (&lim, s)) in limit.iter().zip(joints).enumerate() {
         let max = s.scaling.max_torque();
         if !(lim.is_finite() && lim > 0.0 && lim <= max) {
             let max = (max * 1e9).round() / 1e9; // 6553.4, not 6553.400000000001
-            return Err(CanConfigError {
-                field: format!("controller.torque_limit[{j}]"),
-                reason: format!(
-                    "{lim} N m: must be > 0 and at most {max} N m, the largest torque joint {}'s \
-                     drive can command (32767 per mille of rated_torque * gear_ratio)",
-                    j + 1
-                ),
-            });
+            return Err(CanConfigError::new(
+                format!("controller.torque_limit[{j}]"),
+                CanConfigErrorKind::TorqueLimitOutOfRange {
+                    joint: j,
+                    limit: lim,
+                    max,
+                },
+            ));
         }
     }
     Ok(())
@@ -223,10 +219,13 @@ impl<T: Transport, const N: usize> Driver<T, N> {
         telemetry: TelemetrySender<N>,
     ) -> Result<Self, CanConfigError> {
         if joints.len() != N {
-            return Err(CanConfigError {
-                field: "can.joints".into(),
-                reason: format!("{} drives for {N} joints", joints.len()),
-            });
+            return Err(CanConfigError::new(
+                "can.joints",
+                CanConfigErrorKind::JointCount {
+                    drives: joints.len(),
+                    joints: N,
+                },
+            ));
         }
         check_torque_limit(regulator.config().torque_limit.as_ref(), joints)?;
         let drives = core::array::from_fn(|j| Cia402Drive::new(joints[j]));

@@ -27,5 +27,7 @@ pub mod telemetry;
 pub mod transport;
 pub mod virtual_drive;
 
-pub use config::{CanConfig, CanConfigError, JointConfig, JointSetup, RealtimeConfig};
+pub use config::{
+    CanConfig, CanConfigError, CanConfigErrorKind, JointConfig, JointSetup, RealtimeConfig,
+};
 pub use protocol::{Cia402Drive, DriveCommand, DriveEvent, DriveProtocol, DriveStatus};

@@ -9,7 +9,7 @@
 
 use ofpid_plant::{ActuatorConfig, SensorConfig, Vector};
 
-use crate::config::{CanConfig, CanConfigError};
+use crate::config::{CanConfig, CanConfigError, CanConfigErrorKind};
 
 /// Sensor and actuator models of the bus described by `can`, built on the user's `[sensor]`
 /// and `[actuator]` sections. Fields the bus defines must not be set there.
@@ -20,15 +20,14 @@ pub fn bus_models<const N: usize>(
     actuator: &ActuatorConfig<N>,
 ) -> Result<(SensorConfig, ActuatorConfig<N>), CanConfigError> {
     let joints = can.resolve(N, period)?;
-    let bad = |field: &str, reason: &str| CanConfigError {
-        field: field.into(),
-        reason: reason.into(),
+    let bad = |field: &str, remedy: &'static str| {
+        CanConfigError::new(field, CanConfigErrorKind::DefinedByBus { remedy })
     };
     let c = joints[0].scaling.counts_per_rad;
     if let Some(j) = joints.iter().position(|j| j.scaling.counts_per_rad != c) {
-        return Err(bad(
-            &format!("can.joints[{j}].counts_per_rev"),
-            "the simulated sensor has one resolution for all joints: counts_per_rev * gear_ratio must be equal",
+        return Err(CanConfigError::new(
+            format!("can.joints[{j}].counts_per_rev"),
+            CanConfigErrorKind::UnequalResolution,
         ));
     }
     let step = Vector::<N>::from_fn(|j, _| joints[j].scaling.nm_per_permille);
