@@ -9,8 +9,10 @@
 //! - I/O and timing: [`transport`] (CAN_RAW socket with kernel filters), [`rt`] (absolute
 //!   deadlines, SCHED_FIFO, pinning, mlockall, stop signals);
 //! - [`driver`]: the real-time control loop, [`telemetry`]: its non-blocking log/CSV/summary
-//!   writer, [`virtual_drive`]: CiA 402 drives emulated on the bus with the simulated arm, and
-//!   [`sim`]: the same quantisation and delay for `ofpid simulate`.
+//!   writer;
+//! - with the `sim` feature (off by default; it links the simulator `ofpid-plant`):
+//!   `virtual_drive`, CiA 402 drives emulated on the bus with the simulated arm, and `sim`,
+//!   the same quantisation and delay as sensor/actuator models for `ofpid simulate`.
 
 #![deny(missing_docs, missing_debug_implementations, unsafe_op_in_unsafe_fn)]
 
@@ -22,9 +24,11 @@ pub mod errframe;
 pub mod protocol;
 pub mod rt;
 pub mod scaling;
+#[cfg(feature = "sim")]
 pub mod sim;
 pub mod telemetry;
 pub mod transport;
+#[cfg(feature = "sim")]
 pub mod virtual_drive;
 
 pub use config::{
