@@ -6,10 +6,12 @@
 //!   per mille), [`errframe`] (SocketCAN error frames), and the [`protocol::DriveProtocol`]
 //!   contract with its CiA 402 implementation;
 //! - [`config`]: the `[can]` TOML section, validated once;
-//! - I/O and timing: [`transport`] (CAN_RAW socket with kernel filters), [`rt`] (absolute
-//!   deadlines, SCHED_FIFO, pinning, mlockall, stop signals);
-//! - [`driver`]: the real-time control loop, [`telemetry`]: its non-blocking log/CSV/summary
-//!   writer;
+//! - I/O and timing: [`transport`] (CAN_RAW socket with kernel filters), [`clock`] (the
+//!   loop's time source), [`rt`] (absolute deadlines, SCHED_FIFO, pinning, mlockall, stop
+//!   signals);
+//! - [`driver`]: the real-time control loop, generic over the [`protocol::DriveProtocol`],
+//!   the transport and the clock; [`telemetry`]: its non-blocking log/CSV/summary writer
+//!   (it only records);
 //! - with the `sim` feature (off by default; it links the simulator `ofpid-plant`):
 //!   `virtual_drive`, CiA 402 drives emulated on the bus with the simulated arm, and `sim`,
 //!   the same quantisation and delay as sensor/actuator models for `ofpid simulate`.
@@ -18,6 +20,7 @@
 
 pub mod canopen;
 pub mod cia402;
+pub mod clock;
 pub mod config;
 pub mod driver;
 pub mod errframe;
@@ -31,6 +34,7 @@ pub mod transport;
 #[cfg(feature = "sim")]
 pub mod virtual_drive;
 
+pub use clock::{Clock, SystemClock};
 pub use config::{
     CanConfig, CanConfigError, CanConfigErrorKind, JointConfig, JointSetup, RealtimeConfig,
 };

@@ -13,7 +13,7 @@ use embedded_can::Frame;
 
 use crate::canopen::{self, objects, Emergency, NmtCommand, NmtState};
 use crate::cia402::{self, State};
-use crate::config::JointSetup;
+use crate::config::{CanConfigError, CanConfigErrorKind, JointSetup};
 
 /// What one received frame told about a drive.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -63,7 +63,22 @@ pub enum DriveCommand {
     Disable,
 }
 
-/// Host side of one joint's drive protocol (see the module docs).
+/// Host side of one joint's drive protocol (see the module docs): everything the driver loop
+/// needs to bring a drive up, command it every cycle, supervise it and stop it, with no
+/// socket and no clock. Per cycle the loop calls [`on_frame`](DriveProtocol::on_frame) for
+/// each received frame and [`command`](DriveProtocol::command) once; none of the per-cycle
+/// methods may allocate.
+///
+/// - bring-up: [`start_frames`](DriveProtocol::start_frames) at start, repeated while the drive
+///   has sent no feedback, and again when [`needs_restart`](DriveProtocol::needs_restart) says
+///   so; then [`DriveCommand::Enable`] every cycle until [`status`](DriveProtocol::status) is
+///   [`DriveStatus::Enabled`];
+/// - running: [`DriveCommand::Torque`] every cycle; a [`DriveStatus::Fault`], a drive that is
+///   no longer enabled, missing feedback (watchdog) or a heartbeat older than
+///   [`heartbeat_timeout_ns`](DriveProtocol::heartbeat_timeout_ns) stops every drive;
+/// - stop sequence: [`DriveCommand::Disable`] every cycle until no answering drive
+///   [`is_powered`](DriveProtocol::is_powered) (or a bounded number of cycles), then
+///   [`stop_frames`](DriveProtocol::stop_frames) once.
 pub trait DriveProtocol {
     /// The 11-bit CAN IDs this drive sends; the driver admits only these (and error frames).
     fn receive_ids(&self) -> Vec<u16>;
@@ -78,8 +93,23 @@ pub trait DriveProtocol {
     fn command<F: Frame>(&mut self, command: DriveCommand) -> (F, f64);
     /// Current power state.
     fn status(&self) -> DriveStatus;
+    /// True while the drive's power stage may still produce torque (the stop sequence waits
+    /// for this to become false).
+    fn is_powered(&self) -> bool;
     /// True when `event` says the node restarted and needs its start frames again.
     fn needs_restart(&self, event: &DriveEvent) -> bool;
+    /// The longest time allowed between two [`DriveEvent::Heartbeat`]s while running (ns);
+    /// `None`: heartbeats are logged, not required.
+    fn heartbeat_timeout_ns(&self) -> Option<u64>;
+    /// The largest joint torque a command can carry (N m): the regulator's torque limit must
+    /// not exceed it.
+    fn max_torque(&self) -> f64;
+    /// Passes `send` the frames that end the stop sequence, once, after the last
+    /// [`DriveCommand::Disable`] (e.g. a request to go idle). None by default. No heap
+    /// allocation.
+    fn stop_frames<F: Frame>(&self, send: &mut dyn FnMut(F)) {
+        let _ = send;
+    }
 }
 
 /// A CiA 402 drive in cyclic synchronous torque mode, host side.
@@ -104,6 +134,22 @@ impl Cia402Drive {
             nmt: None,
             counts: None,
         }
+    }
+
+    /// One drive per joint setup, in joint order; the setups must be `N`.
+    pub fn for_joints<const N: usize>(
+        joints: &[JointSetup],
+    ) -> Result<[Cia402Drive; N], CanConfigError> {
+        if joints.len() != N {
+            return Err(CanConfigError::new(
+                "can.joints",
+                CanConfigErrorKind::JointCount {
+                    drives: joints.len(),
+                    joints: N,
+                },
+            ));
+        }
+        Ok(core::array::from_fn(|j| Cia402Drive::new(joints[j])))
     }
 
     /// The joint setup.
@@ -215,8 +261,20 @@ impl DriveProtocol for Cia402Drive {
         }
     }
 
+    fn is_powered(&self) -> bool {
+        self.state.is_some_and(|s| s.is_powered())
+    }
+
     fn needs_restart(&self, event: &DriveEvent) -> bool {
         matches!(event, DriveEvent::Heartbeat(NmtState::BootUp))
+    }
+
+    fn heartbeat_timeout_ns(&self) -> Option<u64> {
+        self.setup.heartbeat_timeout.map(|t| (t * 1e9) as u64)
+    }
+
+    fn max_torque(&self) -> f64 {
+        self.setup.scaling.max_torque()
     }
 }
 
@@ -349,5 +407,31 @@ mod tests {
         let mut start: Vec<CanFrame> = Vec::new();
         d.start_frames(&mut |f| start.push(f));
         assert_eq!(start[0].data(), &[0x01, 0x01]);
+        let mut stop: Vec<CanFrame> = Vec::new();
+        d.stop_frames(&mut |f| stop.push(f));
+        assert!(stop.is_empty());
+    }
+
+    #[test]
+    fn powered_supervision_and_limits() {
+        let mut d = drive();
+        assert!(!d.is_powered());
+        assert_eq!(d.heartbeat_timeout_ns(), None);
+        assert!((d.max_torque() - 6553.4).abs() < 1e-9);
+        d.on_frame(&frame(0x181, &[0x37, 0x02, 0, 0, 0, 0]));
+        assert!(d.is_powered());
+        // quick stop active still produces torque; switch on disabled does not
+        d.on_frame(&frame(0x181, &[0x17, 0x02, 0, 0, 0, 0]));
+        assert!(d.is_powered());
+        d.on_frame(&frame(0x181, &[0x40, 0x02, 0, 0, 0, 0]));
+        assert!(!d.is_powered());
+        let mut s = *d.setup();
+        s.heartbeat_timeout = Some(0.25);
+        assert_eq!(
+            Cia402Drive::new(s).heartbeat_timeout_ns(),
+            Some(250_000_000)
+        );
+        assert!(Cia402Drive::for_joints::<2>(&[s]).is_err());
+        assert_eq!(Cia402Drive::for_joints::<1>(&[s]).unwrap()[0].setup(), &s);
     }
 }

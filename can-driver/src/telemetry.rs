@@ -6,6 +6,8 @@
 //! - a CSV `t,q1..qN,tau1..tauN` per control cycle (same header as `ofpid simulate`),
 //! - human-readable events on stderr, and
 //! - a [`Summary`] of period jitter, feedback latency (p50, p99, max) and missed deadlines.
+//!
+//! It only records: decisions (stopping, recovery after bus-off) are the driver's.
 
 use std::fs::File;
 use std::io::{self, BufWriter, Write};
@@ -19,6 +21,7 @@ use socketcan::CanFrame;
 
 use crate::canopen::NmtState;
 use crate::errframe::BusError;
+use crate::transport::IoFailure;
 
 /// Direction of a logged frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -121,6 +124,11 @@ pub enum Event {
     },
     /// An error frame.
     BusError(BusError),
+    /// The driver restarted the CAN controller after bus-off (or could not).
+    BusRestart {
+        /// what the restart request returned
+        result: Result<(), IoFailure>,
+    },
     /// A frame could not be sent (transmit queue full).
     SendFailed {
         /// CAN ID
@@ -206,8 +214,6 @@ pub struct TelemetryOptions {
     pub period: f64,
     /// Print events on stderr as they come.
     pub print_events: bool,
-    /// Try `ip link`-style restart of the interface on bus-off (netlink; needs privileges).
-    pub restart_on_bus_off: bool,
 }
 
 /// p50 / p99 / max of a set of durations (s).
@@ -360,6 +366,10 @@ pub fn describe(event: &Event) -> String {
                 Err(_) => format!("bus error class 0x{:X}", e.class),
             }
         }
+        Event::BusRestart { result: Ok(()) } => "CAN interface restarted after bus-off".into(),
+        Event::BusRestart { result: Err(e) } => {
+            format!("restart of the CAN interface after bus-off not possible: {e}")
+        }
         Event::SendFailed { id } => format!("could not send frame 0x{id:03X} (transmit queue full)"),
         Event::StopRequested => "stop requested (signal): zero torque, disabling drives".into(),
         Event::DrivesDisabled => "drives disabled".into(),
@@ -411,7 +421,6 @@ fn write_all<const N: usize>(
     let mut s = Summary::default();
     let (mut jitter, mut latency) = (Vec::new(), Vec::new());
     let mut line = String::new();
-    let mut last_restart = None;
     // The writer polls instead of blocking in recv: a blocked receiver would make every
     // try_send in the loop wake it (a futex call and, on one CPU, a context switch).
     loop {
@@ -465,21 +474,6 @@ fn write_all<const N: usize>(
                 if opts.print_events {
                     eprintln!("ofpid drive [cycle {cycle}]: {text}");
                 }
-                if let Event::BusError(e) = event {
-                    // at most one restart attempt per second, however many reports arrive
-                    let due = match last_restart {
-                        None => true,
-                        Some(t) => std::time::Instant::elapsed(&t).as_secs_f64() >= 1.0,
-                    };
-                    if e.is_bus_off() && opts.restart_on_bus_off && due {
-                        last_restart = Some(std::time::Instant::now());
-                        let msg = restart_interface(&opts.iface);
-                        if opts.print_events {
-                            eprintln!("ofpid drive: {msg}");
-                        }
-                        s.events.push(msg);
-                    }
-                }
                 s.events.push(text);
             }
         }
@@ -491,15 +485,6 @@ fn write_all<const N: usize>(
     s.latency = Stats::of(&mut latency);
     s.dropped = drops.load(Ordering::Relaxed);
     Ok(s)
-}
-
-/// Restarts a CAN interface after bus-off through netlink (`ip link set IFACE type can
-/// restart`); returns what happened.
-fn restart_interface(iface: &str) -> String {
-    match socketcan::CanInterface::open(iface).and_then(|i| i.restart()) {
-        Ok(()) => format!("{iface}: restarted after bus-off"),
-        Err(e) => format!("{iface}: restart after bus-off not possible: {e}"),
-    }
 }
 
 #[cfg(test)]

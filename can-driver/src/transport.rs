@@ -3,7 +3,8 @@
 //!
 //! The socket is non-blocking; [`Transport::recv`] waits with `ppoll` until an absolute
 //! CLOCK_MONOTONIC deadline, so the loop never blocks past its own deadline. Neither call
-//! allocates.
+//! allocates. [`Transport::restart`] is the recovery after bus-off (netlink for SocketCAN);
+//! the driver decides when to call it.
 
 use std::io;
 use std::os::fd::AsRawFd;
@@ -20,12 +21,51 @@ pub trait Transport {
     /// The next received frame, waiting until CLOCK_MONOTONIC `deadline_ns` at most;
     /// `Ok(None)` at the deadline. A deadline in the past only drains what is queued.
     fn recv(&mut self, deadline_ns: u64) -> io::Result<Option<CanFrame>>;
+    /// Restarts the CAN controller after bus-off. Unsupported by default.
+    fn restart(&mut self) -> io::Result<()> {
+        Err(io::ErrorKind::Unsupported.into())
+    }
+}
+
+/// An I/O error reduced to what is `Copy` and needs no allocation: its kind and, where the
+/// system reported one, the OS error code (its message is the OS's text for that code).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct IoFailure {
+    /// The error's kind.
+    pub kind: io::ErrorKind,
+    /// The OS error code (errno), if any.
+    pub os_error: Option<i32>,
+}
+
+impl From<&io::Error> for IoFailure {
+    fn from(e: &io::Error) -> IoFailure {
+        IoFailure {
+            kind: e.kind(),
+            os_error: e.raw_os_error(),
+        }
+    }
+}
+
+impl From<IoFailure> for io::Error {
+    fn from(f: IoFailure) -> io::Error {
+        match f.os_error {
+            Some(code) => io::Error::from_raw_os_error(code),
+            None => f.kind.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for IoFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", io::Error::from(*self))
+    }
 }
 
 /// A CAN_RAW socket on one interface.
 #[derive(Debug)]
 pub struct SocketTransport {
     socket: CanSocket,
+    iface: String,
     /// How long a send may retry a full queue (ns).
     pub send_retry_ns: u64,
 }
@@ -51,8 +91,14 @@ impl SocketTransport {
         socket.set_nonblocking(true)?;
         Ok(SocketTransport {
             socket,
+            iface: iface.into(),
             send_retry_ns: 2_000_000,
         })
+    }
+
+    /// The interface name.
+    pub fn iface(&self) -> &str {
+        &self.iface
     }
 
     /// The socket, e.g. for its file descriptor.
@@ -128,5 +174,37 @@ impl Transport for SocketTransport {
                 Err(e) => return Err(e),
             }
         }
+    }
+
+    /// `ip link set IFACE type can restart` through netlink (needs CAP_NET_ADMIN and a real
+    /// controller in bus-off; vcan refuses it).
+    fn restart(&mut self) -> io::Result<()> {
+        socketcan::CanInterface::open(&self.iface)
+            .and_then(|i| i.restart())
+            .map_err(|e| match e {
+                socketcan::Error::Io(e) => e,
+                socketcan::Error::Nl(n) => match n.errno() {
+                    Some(code) => io::Error::from_raw_os_error(code),
+                    None => io::Error::other(n.to_string()),
+                },
+                other => io::Error::other(other.to_string()),
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn io_failure_keeps_kind_and_os_error() {
+        let e = io::Error::from_raw_os_error(libc::ENETDOWN);
+        let f = IoFailure::from(&e);
+        assert_eq!(f.kind, e.kind());
+        assert_eq!(f.os_error, Some(libc::ENETDOWN));
+        assert_eq!(f.to_string(), e.to_string());
+        let g = IoFailure::from(&io::Error::new(io::ErrorKind::TimedOut, "x"));
+        assert_eq!((g.kind, g.os_error), (io::ErrorKind::TimedOut, None));
+        assert_eq!(io::Error::from(g).kind(), io::ErrorKind::TimedOut);
     }
 }

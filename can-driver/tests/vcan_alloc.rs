@@ -16,6 +16,7 @@ use ofpid_can::rt::{monotonic_ns, sleep_until};
 use ofpid_can::telemetry::{spawn_writer, TelemetryOptions};
 use ofpid_can::transport::SocketTransport;
 use ofpid_can::virtual_drive::FaultPlan;
+use ofpid_can::Cia402Drive;
 use ofpid_core::Regulator;
 
 struct Counting;
@@ -58,7 +59,8 @@ fn the_cycle_does_not_allocate() {
     let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
     let period = setup.controller.sample_period;
     let joints = setup.can.resolve(2, period).unwrap();
-    let transport = SocketTransport::open(iface, &driver::receive_ids(&joints)).unwrap();
+    let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
+    let transport = SocketTransport::open(iface, &driver::receive_ids(&drives)).unwrap();
     let settings = DriverSettings::new(&setup.can, period, true, None).unwrap();
     let opts = TelemetryOptions {
         iface: iface.into(),
@@ -66,12 +68,11 @@ fn the_cycle_does_not_allocate() {
         csv: Some(dir.join("a.csv")),
         period,
         print_events: true,
-        restart_on_bus_off: false,
     };
     let (tx, writer) = spawn_writer::<2>(opts, 1 << 16).unwrap();
     let mut d = Driver::new(
         transport,
-        &joints,
+        drives,
         Regulator::new(setup.controller).unwrap(),
         settings,
         tx,
@@ -79,10 +80,10 @@ fn the_cycle_does_not_allocate() {
     .unwrap();
     let mut next = monotonic_ns();
     let never = std::sync::atomic::AtomicBool::new(false);
-    let mut cycle = |d: &mut Driver<SocketTransport, 2>| {
+    let mut cycle = |d: &mut Driver<SocketTransport, Cia402Drive, 2>| {
         sleep_until(next, &never);
+        assert_eq!(d.cycle(next, false), None);
         next += settings.period_ns;
-        assert_eq!(d.cycle(monotonic_ns(), false, false), None);
     };
     // armed from the first cycle: NMT start, enabling, then 1000 running cycles
     ARMED.with(|a| a.set(true));
@@ -96,8 +97,8 @@ fn the_cycle_does_not_allocate() {
     let mut outcome = None;
     while outcome.is_none() {
         sleep_until(next, &never);
+        outcome = d.cycle(next, true);
         next += settings.period_ns;
-        outcome = d.cycle(monotonic_ns(), false, true);
     }
     ARMED.with(|a| a.set(false));
     let m = ALLOCATIONS.load(Ordering::Relaxed) - n;

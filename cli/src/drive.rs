@@ -8,6 +8,7 @@ use clap::Args;
 use ofpid_can::driver::{self, Driver, DriverSettings, Outcome};
 use ofpid_can::telemetry::{spawn_writer, TelemetryOptions};
 use ofpid_can::transport::SocketTransport;
+use ofpid_can::Cia402Drive;
 use ofpid_core::Regulator;
 
 use crate::config::Config;
@@ -81,17 +82,17 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
     };
     let stop =
         ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
-    let transport = SocketTransport::open(&iface, &driver::receive_ids(&joints))?;
+    let drives = Cia402Drive::for_joints::<2>(&joints).map_err(|e| anyhow!("{path}: {e}"))?;
+    let transport = SocketTransport::open(&iface, &driver::receive_ids(&drives))?;
     let opts = TelemetryOptions {
         iface: iface.clone(),
         log: args.log.clone(),
         csv: args.csv.clone(),
         period,
         print_events: true,
-        restart_on_bus_off: can.restart_on_bus_off,
     };
     let (telemetry, writer) = spawn_writer::<2>(opts, 1 << 16)?;
-    let d = Driver::new(transport, &joints, regulator, settings, telemetry)
+    let d = Driver::new(transport, drives, regulator, settings, telemetry)
         .map_err(|e| anyhow!("{path}: {e}"))?;
     let control = driver::spawn(d, can.realtime.clone(), stop)?;
     let (outcome, _warnings, d) = control
@@ -119,6 +120,6 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
         Outcome::StartupTimeout { joint } => {
             bail!("joint {} drive did not become operation enabled", joint + 1)
         }
-        Outcome::Io => bail!("CAN socket error on {iface}"),
+        Outcome::Io(e) => bail!("CAN socket error on {iface}: {e}"),
     }
 }

@@ -12,7 +12,7 @@ use ofpid_can::driver::{self, Driver, DriverSettings, Outcome};
 use ofpid_can::telemetry::{spawn_writer, Summary, TelemetryOptions};
 use ofpid_can::transport::SocketTransport;
 use ofpid_can::virtual_drive::{FaultControl, FaultPlan, VirtualDrive};
-use ofpid_can::{sim, CanConfig};
+use ofpid_can::{sim, CanConfig, Cia402Drive};
 use ofpid_core::{Regulator, RegulatorConfig};
 use ofpid_plant::{
     ActuatorConfig, ArmParams, RobotSim, Sensor, SensorConfig, SimSettings, TwoLinkArm,
@@ -143,7 +143,8 @@ pub struct Run {
 pub fn drive(setup: &Setup, iface: &str, lockstep: bool, duration: Option<f64>, dir: &Path) -> Run {
     let period = setup.controller.sample_period;
     let joints = setup.can.resolve(2, period).unwrap();
-    let transport = SocketTransport::open(iface, &driver::receive_ids(&joints)).unwrap();
+    let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
+    let transport = SocketTransport::open(iface, &driver::receive_ids(&drives)).unwrap();
     let settings = DriverSettings::new(&setup.can, period, lockstep, duration).unwrap();
     let (csv, log) = (dir.join("drive.csv"), dir.join("drive.log"));
     let opts = TelemetryOptions {
@@ -152,11 +153,10 @@ pub fn drive(setup: &Setup, iface: &str, lockstep: bool, duration: Option<f64>, 
         csv: Some(csv.clone()),
         period,
         print_events: true,
-        restart_on_bus_off: setup.can.restart_on_bus_off,
     };
     let (tx, writer) = spawn_writer::<2>(opts, 1 << 16).unwrap();
     let reg = Regulator::new(setup.controller).unwrap();
-    let d = Driver::new(transport, &joints, reg, settings, tx).unwrap();
+    let d = Driver::new(transport, drives, reg, settings, tx).unwrap();
     // on its own thread with the config's real-time settings, as `ofpid drive` runs it
     let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
     let (outcome, _, d) = driver::spawn(d, setup.can.realtime.clone(), stop)

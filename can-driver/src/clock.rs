@@ -1,0 +1,128 @@
+//! The time base of the control loop: a small [`Clock`] trait, the system's CLOCK_MONOTONIC
+//! ([`SystemClock`]) and a hand-set clock for tests ([`ManualClock`]).
+//!
+//! The driver reads time only through its clock, and as seldom as it can (the cycle's start,
+//! the SYNC, each received frame, a feedback deadline that passed); frames it sends are logged
+//! with the latest reading. [`crate::transport::Transport`] deadlines are in the same time base:
+//! [`SystemClock`] is CLOCK_MONOTONIC, the clock of
+//! [`SocketTransport`](crate::transport::SocketTransport)'s `ppoll` deadlines.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+
+use crate::rt;
+
+/// A monotonic time source (ns) and absolute sleeps on it.
+pub trait Clock {
+    /// Now (ns), monotonic. No allocation, no lock.
+    fn now_ns(&self) -> u64;
+    /// Sleeps until `now_ns() >= deadline_ns` (at once if it has passed), or until `stop` is
+    /// set while sleeping.
+    fn sleep_until(&self, deadline_ns: u64, stop: &AtomicBool);
+    /// Wall-clock time minus [`Clock::now_ns`] (ns), for log timestamps (ns since the Unix
+    /// epoch); 0 for a clock without a wall-clock relation.
+    fn wall_offset_ns(&self) -> u64 {
+        0
+    }
+}
+
+/// CLOCK_MONOTONIC (vDSO read, `clock_nanosleep` TIMER_ABSTIME sleeps).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SystemClock;
+
+impl Clock for SystemClock {
+    fn now_ns(&self) -> u64 {
+        rt::monotonic_ns()
+    }
+
+    fn sleep_until(&self, deadline_ns: u64, stop: &AtomicBool) {
+        rt::sleep_until(deadline_ns, stop);
+    }
+
+    fn wall_offset_ns(&self) -> u64 {
+        rt::realtime_ns().wrapping_sub(rt::monotonic_ns())
+    }
+}
+
+/// A clock that moves only when told to (or by a fixed step per read), for tests. Clones
+/// share the same time, so a test can hold one and give another to the driver; it also counts
+/// its reads.
+#[derive(Clone, Debug, Default)]
+pub struct ManualClock {
+    now: Arc<AtomicU64>,
+    reads: Arc<AtomicU64>,
+    step_ns: u64,
+}
+
+impl ManualClock {
+    /// A clock at `start_ns` that does not advance by itself.
+    pub fn new(start_ns: u64) -> ManualClock {
+        ManualClock {
+            now: Arc::new(AtomicU64::new(start_ns)),
+            reads: Arc::new(AtomicU64::new(0)),
+            step_ns: 0,
+        }
+    }
+
+    /// The same clock, advancing by `step_ns` after each read through this handle.
+    pub fn with_step(mut self, step_ns: u64) -> ManualClock {
+        self.step_ns = step_ns;
+        self
+    }
+
+    /// Sets the time (ns).
+    pub fn set(&self, now_ns: u64) {
+        self.now.store(now_ns, Ordering::SeqCst);
+    }
+
+    /// Advances the time by `ns`.
+    pub fn advance(&self, ns: u64) {
+        self.now.fetch_add(ns, Ordering::SeqCst);
+    }
+
+    /// Reads of [`Clock::now_ns`] so far (all clones together).
+    pub fn reads(&self) -> u64 {
+        self.reads.load(Ordering::SeqCst)
+    }
+}
+
+impl Clock for ManualClock {
+    fn now_ns(&self) -> u64 {
+        self.reads.fetch_add(1, Ordering::SeqCst);
+        self.now.fetch_add(self.step_ns, Ordering::SeqCst)
+    }
+
+    /// Jumps to the deadline (a sleep takes no wall time).
+    fn sleep_until(&self, deadline_ns: u64, _stop: &AtomicBool) {
+        self.now.fetch_max(deadline_ns, Ordering::SeqCst);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn manual_clock_is_shared_and_counts_reads() {
+        let c = ManualClock::new(10);
+        let d = c.clone();
+        assert_eq!(d.now_ns(), 10);
+        c.advance(5);
+        assert_eq!(d.now_ns(), 15);
+        d.sleep_until(100, &AtomicBool::new(false));
+        d.sleep_until(50, &AtomicBool::new(false));
+        assert_eq!(c.now_ns(), 100);
+        assert_eq!(c.reads(), 3);
+        let s = ManualClock::new(0).with_step(7);
+        assert_eq!((s.now_ns(), s.now_ns()), (0, 7));
+    }
+
+    #[test]
+    fn system_clock_is_monotonic() {
+        let c = SystemClock;
+        let a = c.now_ns();
+        c.sleep_until(a + 1_000_000, &AtomicBool::new(false));
+        assert!(c.now_ns() >= a + 1_000_000);
+        assert!(c.wall_offset_ns() > 0);
+    }
+}
