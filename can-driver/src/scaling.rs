@@ -7,7 +7,7 @@
 //!
 //! Both round to the nearest step with the same arithmetic as ofpid-plant's sensor
 //! (`round(q c) / c`) and actuator (`round(tau / step) step`) models, so that the bus and
-//! `ofpid simulate` agree bit for bit ([`crate::sim`]).
+//! `ofpid simulate` agree bit for bit (module `sim`, feature `sim`).
 
 /// Scaling of one joint.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -216,7 +216,9 @@ fn bus_off_restarts_the_controller_at_most_once_a_second() {
         }
         assert_eq!(outcome, Some(Outcome::Completed));
         drop(d);
-        let ev = writer.join().unwrap().unwrap().events;
+        let summary = writer.join().unwrap().unwrap();
+        assert_eq!(summary.dropped, 0);
+        let ev = summary.events;
         let restart_events = ev.iter().filter(|e| e.contains("restart")).count();
         if restart {
             // at 0, 1 and 2 s of clock time
