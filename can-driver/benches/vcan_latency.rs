@@ -119,11 +119,13 @@ fn sleep_loop_jitter(period_ns: u64, n: usize) -> Stats {
 fn main() {
     let iface = "vcan0";
     require_can(iface);
-    let mut setup = example();
+    let mut config = example_config();
     // a benchmark measures the whole run: the watchdog must not end it at the first host stall
-    setup.can.watchdog_cycles = 1_000_000;
-    let period_ns = (setup.controller.sample_period * 1e9).round() as u64;
-    let echo = echo_latency(iface, period_ns, 2000, setup.can.realtime.clone());
+    can_mut(&mut config).watchdog_cycles = 1_000_000;
+    let setup = resolve(config);
+    let period_ns = (setup.period() * 1e9).round() as u64;
+    let realtime = setup.can("bench").unwrap().config.realtime.clone();
+    let echo = echo_latency(iface, period_ns, 2000, realtime);
     let floor = sleep_loop_jitter(period_ns, 2000);
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -195,7 +197,7 @@ fn main() {
         last.p50 / echo.p50,
         last.p99 / echo.p99
     );
-    let t = setup.controller.sample_period;
+    let t = setup.period();
     println!(
         "driver outcome {:?}; real-time mode (virtual drive --realtime):",
         run.outcome

@@ -9,7 +9,7 @@
 
 use ofpid_plant::{ActuatorConfig, SensorConfig, Vector};
 
-use crate::config::{CanConfig, CanConfigError};
+use crate::config::{CanConfig, CanConfigError, CanConfigErrorKind};
 
 /// Sensor and actuator models of the bus described by `can`, built on the user's `[sensor]`
 /// and `[actuator]` sections. Fields the bus defines must not be set there.
@@ -20,15 +20,14 @@ pub fn bus_models<const N: usize>(
     actuator: &ActuatorConfig<N>,
 ) -> Result<(SensorConfig, ActuatorConfig<N>), CanConfigError> {
     let joints = can.resolve(N, period)?;
-    let bad = |field: &str, reason: &str| CanConfigError {
-        field: field.into(),
-        reason: reason.into(),
+    let bad = |field: &str, remedy: &'static str| {
+        CanConfigError::new(field, CanConfigErrorKind::DefinedByBus { remedy })
     };
     let c = joints[0].scaling.counts_per_rad;
     if let Some(j) = joints.iter().position(|j| j.scaling.counts_per_rad != c) {
-        return Err(bad(
-            &format!("can.joints[{j}].counts_per_rev"),
-            "the simulated sensor has one resolution for all joints: counts_per_rev * gear_ratio must be equal",
+        return Err(CanConfigError::new(
+            format!("can.joints[{j}].counts_per_rev"),
+            CanConfigErrorKind::UnequalResolution,
         ));
     }
     let step = Vector::<N>::from_fn(|j, _| joints[j].scaling.nm_per_permille);
@@ -42,11 +41,8 @@ pub fn bus_models<const N: usize>(
         torque_limit: None,
         delay_samples: 1,
     };
-    // A config written back out (e.g. by `ofpid gains`) carries the bus models already: the
-    // exact same values are accepted, anything else set there is a conflict.
-    if *sensor == bus_sensor && *actuator == bus_actuator {
-        return Ok((bus_sensor, bus_actuator));
-    }
+    // The bus models are derived on every load and never written back into a configuration
+    // (ofpid-setup keeps the file as written), so anything set there is a conflict.
     if sensor.counts_per_rev.is_some() || sensor.counts_per_rad.is_some() {
         return Err(bad(
             "sensor.counts_per_rev",
@@ -140,7 +136,7 @@ mod tests {
     }
 
     #[test]
-    fn the_bus_models_themselves_are_accepted_again() {
+    fn derived_models_given_back_are_a_conflict() {
         let c = can();
         let (s, a) = bus_models::<2>(
             &c,
@@ -149,17 +145,18 @@ mod tests {
             &ActuatorConfig::default(),
         )
         .unwrap();
-        // through TOML and back, as a config written out by a tool
-        let s2: SensorConfig = toml::from_str(&toml::to_string(&s).unwrap()).unwrap();
-        let a2: ActuatorConfig<2> = toml::from_str(&toml::to_string(&a).unwrap()).unwrap();
-        assert_eq!(bus_models::<2>(&c, 1e-3, &s2, &a2).unwrap(), (s, a));
-        let off = SensorConfig {
-            counts_per_rad: Some(s.counts_per_rad.unwrap() * 2.0),
-            ..s
-        };
+        // the derived encoder written into [sensor] is refused, it comes from [can]
         assert_eq!(
-            bus_models::<2>(&c, 1e-3, &off, &a).unwrap_err().field,
+            bus_models::<2>(&c, 1e-3, &s, &ActuatorConfig::default())
+                .unwrap_err()
+                .field,
             "sensor.counts_per_rev"
+        );
+        assert_eq!(
+            bus_models::<2>(&c, 1e-3, &SensorConfig::default(), &a)
+                .unwrap_err()
+                .field,
+            "actuator.torque_step"
         );
     }
 

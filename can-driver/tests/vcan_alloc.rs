@@ -11,12 +11,12 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use common::*;
-use ofpid_can::driver::{self, Driver, DriverSettings};
+use ofpid_can::driver::Driver;
 use ofpid_can::rt::{monotonic_ns, sleep_until};
-use ofpid_can::telemetry::{spawn_writer, TelemetryOptions};
+use ofpid_can::telemetry::spawn_writer;
 use ofpid_can::transport::SocketTransport;
 use ofpid_can::virtual_drive::FaultPlan;
-use ofpid_core::Regulator;
+use ofpid_can::Cia402Drive;
 
 struct Counting;
 static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
@@ -56,33 +56,17 @@ fn the_cycle_does_not_allocate() {
     let setup = example();
     let dir = scratch("alloc");
     let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
-    let period = setup.controller.sample_period;
-    let joints = setup.can.resolve(2, period).unwrap();
-    let transport = SocketTransport::open(iface, &driver::receive_ids(&joints)).unwrap();
-    let settings = DriverSettings::new(&setup.can, period, true, None).unwrap();
-    let opts = TelemetryOptions {
-        iface: iface.into(),
-        log: Some(dir.join("a.log")),
-        csv: Some(dir.join("a.csv")),
-        period,
-        print_events: true,
-        restart_on_bus_off: false,
-    };
+    let transport = SocketTransport::open(iface, &setup.driver_receive_ids().unwrap()).unwrap();
+    let settings = setup.driver_settings(true, None).unwrap();
+    let opts = setup.telemetry_options(iface, Some(dir.join("a.log")), Some(dir.join("a.csv")));
     let (tx, writer) = spawn_writer::<2>(opts, 1 << 16).unwrap();
-    let mut d = Driver::new(
-        transport,
-        &joints,
-        Regulator::new(setup.controller).unwrap(),
-        settings,
-        tx,
-    )
-    .unwrap();
+    let mut d = setup.driver(transport, settings, tx).unwrap();
     let mut next = monotonic_ns();
     let never = std::sync::atomic::AtomicBool::new(false);
-    let mut cycle = |d: &mut Driver<SocketTransport, 2>| {
+    let mut cycle = |d: &mut Driver<SocketTransport, Cia402Drive, 2>| {
         sleep_until(next, &never);
+        assert_eq!(d.cycle(next, false), None);
         next += settings.period_ns;
-        assert_eq!(d.cycle(monotonic_ns(), false, false), None);
     };
     // armed from the first cycle: NMT start, enabling, then 1000 running cycles
     ARMED.with(|a| a.set(true));
@@ -96,8 +80,8 @@ fn the_cycle_does_not_allocate() {
     let mut outcome = None;
     while outcome.is_none() {
         sleep_until(next, &never);
+        outcome = d.cycle(next, true);
         next += settings.period_ns;
-        outcome = d.cycle(monotonic_ns(), false, true);
     }
     ARMED.with(|a| a.set(false));
     let m = ALLOCATIONS.load(Ordering::Relaxed) - n;

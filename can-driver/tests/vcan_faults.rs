@@ -239,8 +239,9 @@ fn bus_off_error_frame_is_reported() {
     use socketcan::{CanErrorFrame, CanSocket, Socket};
     let iface = "vcan3";
     require_can(iface);
-    let mut setup = example();
-    setup.can.restart_on_bus_off = true;
+    let mut config = example_config();
+    can_mut(&mut config).restart_on_bus_off = true;
+    let setup = resolve(config);
     let dir = scratch("busoff");
     let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
     let injector = CanSocket::open(iface).unwrap();
@@ -278,17 +279,17 @@ fn bus_off_error_frame_is_reported() {
 /// time of 2 s is met for the whole run, one of 30 ms is not and stops the drives.
 #[test]
 fn heartbeat_consumer_time() {
-    let setup = example();
+    let config = example_config();
     let ok = std::thread::spawn({
-        let mut setup = setup.clone();
+        let mut config = config.clone();
         move || {
             let iface = "vcan4";
             require_can(iface);
-            setup
-                .can
+            can_mut(&mut config)
                 .joints
                 .iter_mut()
                 .for_each(|j| j.heartbeat_timeout = Some(2.0));
+            let setup = resolve(config);
             let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
             let run = drive(&setup, iface, true, Some(1.0), &scratch("hb-ok"));
             vd.finish();
@@ -297,8 +298,9 @@ fn heartbeat_consumer_time() {
     });
     let iface = "vcan5";
     require_can(iface);
-    let mut short = setup.clone();
-    short.can.joints[1].heartbeat_timeout = Some(0.03);
+    let mut short = config.clone();
+    can_mut(&mut short).joints[1].heartbeat_timeout = Some(0.03);
+    let short = resolve(short);
     let vd = Virtual::start(&short, iface, FaultPlan::default(), false);
     let run = drive(&short, iface, true, Some(10.0), &scratch("hb-lost"));
     vd.finish();

@@ -27,7 +27,7 @@ fn lockstep_reproduces_the_simulation_over_2_s() {
     // and the arm really moved to the setpoint's neighbourhood
     let last = rows.last().unwrap();
     assert!(
-        (last[1] - setup.controller.setpoint[0]).abs() < 0.05,
+        (last[1] - setup.controller().setpoint[0]).abs() < 0.05,
         "q1(2 s) = {}",
         last[1]
     );
@@ -162,8 +162,9 @@ fn a_100_ms_stall_does_not_change_the_lockstep_trajectory() {
 fn missing_drives_time_out_at_startup() {
     let iface = "vcan3";
     require_can(iface);
-    let mut setup = example();
-    setup.can.startup_timeout = 1.2;
+    let mut config = example_config();
+    can_mut(&mut config).startup_timeout = 1.2;
+    let setup = resolve(config);
     let dir = scratch("startup");
     let run = drive(&setup, iface, true, Some(1.0), &dir);
     assert_eq!(run.outcome, Outcome::StartupTimeout { joint: 0 });

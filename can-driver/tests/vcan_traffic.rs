@@ -44,9 +44,10 @@ const OURS: [u32; 10] = [
 fn foreign_frames_at_full_rate_do_not_change_the_trajectory() {
     let iface = "vcan0";
     require_can(iface);
-    let mut setup = example();
+    let mut config = example_config();
     // one CPU shared with five full-rate generators: give lock-step all the time it wants
-    setup.can.lockstep_timeout = 5.0;
+    can_mut(&mut config).lockstep_timeout = 5.0;
+    let setup = resolve(config);
     let dir = scratch("foreign");
     // Foreign traffic (random standard IDs are not used: on a real bus a frame with a
     // configured COB-ID *is* that object):

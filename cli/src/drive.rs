@@ -107,6 +107,6 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
         Outcome::StartupTimeout { joint } => {
             bail!("joint {} drive did not become operation enabled", joint + 1)
         }
-        Outcome::Io => bail!("CAN socket error on {iface}"),
+        Outcome::Io(e) => bail!("CAN socket error on {iface}: {e}"),
     }
 }

@@ -94,7 +94,8 @@ fn bad_can_config_names_the_field() {
 
 #[test]
 fn drive_without_can_section_says_so() {
-    let p = with("nocan.toml", "");
+    // a configuration of its own (an empty file is refused before the [can] check)
+    let p = with("nocan.toml", "[controller]\nlambda = 1.0\n");
     let out = ofpid()
         .args(["drive", "--check", "--config"])
         .arg(&p)

@@ -12,7 +12,7 @@ use ofpid_can::driver::{self, Driver, DriverSettings};
 use ofpid_can::telemetry::{TelemetryOptions, TelemetrySender};
 use ofpid_can::transport::Transport;
 use ofpid_can::virtual_drive::VirtualDrive;
-use ofpid_can::{sim, CanConfig, JointSetup};
+use ofpid_can::{sim, CanConfig, Cia402Drive, JointSetup};
 use ofpid_core::{Regulator, RegulatorConfig};
 use ofpid_plant::{
     ActuatorConfig, ClosedLoop, RobotSim, Sensor, SensorConfig, SimError, SimResult, SimSettings,
@@ -229,9 +229,10 @@ impl Setup {
 
     /// CAN IDs the driver receives (kernel filter of its socket).
     pub fn driver_receive_ids(&self) -> Result<Vec<u16>, SetupError> {
-        Ok(driver::receive_ids(
-            &self.can("the driver needs the drives")?.joints,
-        ))
+        let can = self.can("the driver needs the drives")?;
+        Ok(driver::receive_ids(&Cia402Drive::for_joints::<JOINTS>(
+            &can.joints,
+        )?))
     }
 
     /// The telemetry of a driver run on `iface`: candump log and CSV files.
@@ -247,10 +248,6 @@ impl Setup {
             csv,
             period: self.period(),
             print_events: true,
-            restart_on_bus_off: self
-                .can
-                .as_ref()
-                .is_some_and(|c| c.config.restart_on_bus_off),
         }
     }
 
@@ -261,11 +258,11 @@ impl Setup {
         transport: T,
         settings: DriverSettings,
         telemetry: TelemetrySender<JOINTS>,
-    ) -> Result<Driver<T, JOINTS>, SetupError> {
+    ) -> Result<Driver<T, Cia402Drive, JOINTS>, SetupError> {
         let can = self.check_drivable()?;
         Ok(Driver::new(
             transport,
-            &can.joints,
+            Cia402Drive::for_joints::<JOINTS>(&can.joints)?,
             self.regulator(),
             settings,
             telemetry,

@@ -8,31 +8,12 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use ofpid_can::driver::{self, Driver, DriverSettings, Outcome};
-use ofpid_can::telemetry::{spawn_writer, Summary, TelemetryOptions};
+use ofpid_can::driver::{self, Outcome};
+use ofpid_can::telemetry::{spawn_writer, Summary};
 use ofpid_can::transport::SocketTransport;
-use ofpid_can::virtual_drive::{FaultControl, FaultPlan, VirtualDrive};
-use ofpid_can::{sim, CanConfig};
-use ofpid_core::{Regulator, RegulatorConfig};
-use ofpid_plant::{
-    ActuatorConfig, ArmParams, RobotSim, Sensor, SensorConfig, SimSettings, TwoLinkArm,
-};
-use serde::Deserialize;
-
-/// The sections of the shared config file these tests use.
-#[derive(Debug, Clone, Deserialize)]
-pub struct Setup {
-    pub controller: RegulatorConfig<2>,
-    #[serde(default)]
-    pub plant: ArmParams,
-    #[serde(default)]
-    pub sensor: SensorConfig,
-    #[serde(default)]
-    pub actuator: ActuatorConfig<2>,
-    #[serde(default)]
-    pub simulation: SimSettings<2>,
-    pub can: CanConfig,
-}
+use ofpid_can::virtual_drive::{FaultControl, FaultPlan};
+use ofpid_can::CanConfig;
+pub use ofpid_setup::{Config, Setup};
 
 pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -41,10 +22,28 @@ pub fn repo() -> PathBuf {
         .to_path_buf()
 }
 
-pub fn example() -> Setup {
+/// The example configuration as written, to change before [`resolve`].
+pub fn example_config() -> Config {
     let p = repo().join("examples/arm2-cia402.toml");
-    toml::from_str(&std::fs::read_to_string(&p).unwrap())
-        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    Config::load(&p).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The example resolved, as every front end sees it.
+pub fn example() -> Setup {
+    resolve(example_config())
+}
+
+/// `config` resolved and validated (a test config that does not resolve fails the test).
+pub fn resolve(config: Config) -> Setup {
+    Setup::new(config).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The `[can]` section of `config`, to change.
+pub fn can_mut(config: &mut Config) -> &mut CanConfig {
+    config
+        .can
+        .as_mut()
+        .expect("the example has a [can] section")
 }
 
 /// A fresh scratch directory for one test.
@@ -74,38 +73,18 @@ pub struct Virtual {
 
 impl Virtual {
     pub fn start(setup: &Setup, iface: &str, plan: FaultPlan, realtime: bool) -> Virtual {
-        let period = setup.controller.sample_period;
-        let joints = setup.can.resolve(2, period).unwrap();
-        let (sensor_cfg, _) =
-            sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
-        let arm = TwoLinkArm::new(setup.plant).unwrap();
-        let robot = RobotSim::new(arm, setup.simulation.initial_state())
+        let transport =
+            SocketTransport::open(iface, &setup.virtual_drive_receive_ids().unwrap()).unwrap();
+        let mut vd = setup
+            .virtual_drive(transport, realtime)
             .unwrap()
-            .with_substep(setup.simulation.substep)
-            .unwrap();
-        let transport = SocketTransport::open(
-            iface,
-            &VirtualDrive::<TwoLinkArm, SocketTransport, 2>::receive_ids(
-                &joints,
-                setup.can.sync_id,
-            ),
-        )
-        .unwrap();
-        let mut vd = VirtualDrive::new(
-            transport,
-            &joints,
-            robot,
-            Sensor::new(sensor_cfg).unwrap(),
-            period,
-            setup.can.sync_id,
-            realtime,
-        )
-        .unwrap()
-        .with_plan(plan);
+            .with_plan(plan);
         let control = vd.control();
         let stop = Arc::new(AtomicBool::new(false));
         let s = stop.clone();
-        let rt = ofpid_can::virtual_drive::realtime_settings(&setup.can.realtime);
+        let rt = ofpid_can::virtual_drive::realtime_settings(
+            &setup.can("vcan tests").unwrap().config.realtime,
+        );
         let handle = std::thread::spawn(move || {
             if realtime {
                 ofpid_can::rt::apply(&rt);
@@ -141,28 +120,16 @@ pub struct Run {
 
 /// Runs the driver on `iface` until done, writing CSV and candump log into `dir`.
 pub fn drive(setup: &Setup, iface: &str, lockstep: bool, duration: Option<f64>, dir: &Path) -> Run {
-    let period = setup.controller.sample_period;
-    let joints = setup.can.resolve(2, period).unwrap();
-    let transport = SocketTransport::open(iface, &driver::receive_ids(&joints)).unwrap();
-    let settings = DriverSettings::new(&setup.can, period, lockstep, duration).unwrap();
+    let transport = SocketTransport::open(iface, &setup.driver_receive_ids().unwrap()).unwrap();
+    let settings = setup.driver_settings(lockstep, duration).unwrap();
     let (csv, log) = (dir.join("drive.csv"), dir.join("drive.log"));
-    let opts = TelemetryOptions {
-        iface: iface.into(),
-        log: Some(log.clone()),
-        csv: Some(csv.clone()),
-        period,
-        print_events: true,
-        restart_on_bus_off: setup.can.restart_on_bus_off,
-    };
+    let opts = setup.telemetry_options(iface, Some(log.clone()), Some(csv.clone()));
     let (tx, writer) = spawn_writer::<2>(opts, 1 << 16).unwrap();
-    let reg = Regulator::new(setup.controller).unwrap();
-    let d = Driver::new(transport, &joints, reg, settings, tx).unwrap();
+    let d = setup.driver(transport, settings, tx).unwrap();
     // on its own thread with the config's real-time settings, as `ofpid drive` runs it
     let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
-    let (outcome, _, d) = driver::spawn(d, setup.can.realtime.clone(), stop)
-        .unwrap()
-        .join()
-        .unwrap();
+    let realtime = setup.can("vcan tests").unwrap().config.realtime.clone();
+    let (outcome, _, d) = driver::spawn(d, realtime, stop).unwrap().join().unwrap();
     drop(d);
     let summary = writer.join().unwrap().unwrap();
     Run {
@@ -260,23 +227,11 @@ impl Drop for Proc {
     }
 }
 
-/// `ofpid simulate` of `setup` for `duration` s, through ofpid-plant with the bus models.
+/// `ofpid simulate` of `setup` for `duration` s: the same [`Setup`], so the same bus models.
 pub fn simulate(setup: &Setup, duration: f64) -> ofpid_plant::SimResult<2> {
-    let period = setup.controller.sample_period;
-    let (sensor, actuator) =
-        sim::bus_models(&setup.can, period, &setup.sensor, &setup.actuator).unwrap();
-    let settings = SimSettings {
-        duration,
-        ..setup.simulation
-    };
-    ofpid_plant::simulate(
-        &setup.controller,
-        TwoLinkArm::new(setup.plant).unwrap(),
-        &sensor,
-        &actuator,
-        &settings,
-    )
-    .unwrap()
+    setup
+        .simulate(setup.sensor().noise, Some(duration))
+        .unwrap()
 }
 
 /// Asserts that the driver's CSV is the simulated trajectory of `setup` over `duration` s,
