@@ -9,20 +9,25 @@
 //!
 //! The conditions are those of the continuous-time proof: no Coulomb friction, no torque
 //! clamping. See `docs/gains.md` for the finding on the paper's own example.
+//!
+//! All the computing is in `ofpid-gains`; this module parses, calls it and prints.
+//! Exit status of `check`: 0 certified, 1 not certified (the table is still printed), 2 error.
+//! `design` exits 0 only with certified gains, else 1 with the reason.
 
 use crate::config::Config;
 use crate::preset::Preset;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use ofpid_core::conditions::{Binding, Condition, Conditions, Design, GridSpec, Wishes};
 use ofpid_core::{RegulatorConfig, Vector};
-use ofpid_plant::bounds::{self, ConvergenceRun, SampledBounds};
-use ofpid_plant::{ArmParams, PlantState, TwoLinkArm};
-use rand::{Rng, SeedableRng};
-use rayon::prelude::*;
+use ofpid_gains::{
+    bounds, studies, Binding, Condition, Conditions, Design, GridSpec, MonteCarloSpec,
+    SampledBounds, Wishes,
+};
+use ofpid_plant::{ArmParams, TwoLinkArm};
 use std::fmt::Write as _;
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 /// Arguments of `ofpid gains`.
 #[derive(Debug, Args)]
@@ -34,14 +39,26 @@ pub struct GainsArgs {
 #[derive(Debug, Subcommand)]
 enum GainsCommand {
     /// Print a table of conditions (20)-(24) for the gains and the arm of a preset or file.
+    #[command(after_help = CHECK_EXIT)]
     Check(CheckArgs),
     /// Propose gains that satisfy (20)-(24); prints a TOML configuration for `simulate`.
+    #[command(after_help = DESIGN_EXIT)]
     Design(DesignArgs),
     /// Random initial states on the arm without Coulomb friction: do they all converge?
     Montecarlo(MonteCarloArgs),
     /// Certified gains for a range of stiffnesses: simulated settling time against peak torque.
     Tradeoff(TradeoffArgs),
 }
+
+/// `ofpid gains check --help`: the exit statuses, like `cmp` and `diff`.
+const CHECK_EXIT: &str =
+    "Exit status: 0 if the gains are certified (YES), 1 if they are not (NO; the table \
+is still printed), 2 on an error (bad configuration, unreadable file).";
+
+/// `ofpid gains design --help`: the exit statuses.
+const DESIGN_EXIT: &str = "Exit status: 0 with certified gains; 1 if no certified gains can be designed \
+(the reason is printed, e.g. a joint without viscous damping, for which condition (20) never holds) \
+or on any other error.";
 
 /// Where the gains and the arm come from.
 #[derive(Debug, Args, Clone)]
@@ -209,13 +226,22 @@ fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     }
 }
 
-/// Runs `ofpid gains ...`.
-pub fn run(args: &GainsArgs) -> anyhow::Result<()> {
+/// Runs `ofpid gains ...`. `check` reports its own errors and gives the exit status 0
+/// (certified), 1 (not certified) or 2 (error); the other subcommands give 0 on success and
+/// leave their errors to the caller.
+pub fn run(args: &GainsArgs) -> anyhow::Result<ExitCode> {
     match &args.command {
-        GainsCommand::Check(a) => check(a),
-        GainsCommand::Design(a) => design(a),
-        GainsCommand::Montecarlo(a) => montecarlo(a),
-        GainsCommand::Tradeoff(a) => tradeoff(a),
+        GainsCommand::Check(a) => Ok(match check(a) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::from(1),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(2)
+            }
+        }),
+        GainsCommand::Design(a) => design(a).map(|()| ExitCode::SUCCESS),
+        GainsCommand::Montecarlo(a) => montecarlo(a).map(|()| ExitCode::SUCCESS),
+        GainsCommand::Tradeoff(a) => tradeoff(a).map(|()| ExitCode::SUCCESS),
     }
 }
 
@@ -306,7 +332,8 @@ fn table(c: &Conditions, cfg: &RegulatorConfig<2>) -> String {
     s
 }
 
-fn check(a: &CheckArgs) -> anyhow::Result<()> {
+/// Prints the table; `Ok(certified)`.
+fn check(a: &CheckArgs) -> anyhow::Result<bool> {
     let cfg = a.source.load()?;
     let arm = arm_of(&cfg.plant)?;
     let (b, c) = bounds::check_plant(&arm, &cfg.controller, a.points, a.grid.spec())
@@ -328,7 +355,7 @@ fn check(a: &CheckArgs) -> anyhow::Result<()> {
         "note: the proof is in continuous time; sampling at T = {} s is not covered",
         k.sample_period
     );
-    Ok(())
+    Ok(c.certified())
 }
 
 fn binding(b: &Binding) -> String {
@@ -470,8 +497,7 @@ fn design(a: &DesignArgs) -> anyhow::Result<()> {
     } else {
         let k = a.stiffness.unwrap_or([155.0, 155.0]);
         w.stiffness = Some(Vector::<2>::new(k[0], k[1]));
-        let (_, d) =
-            bounds::design_plant(&arm, &w, 91).map_err(|e| anyhow::anyhow!("design: {e}"))?;
+        let (_, d) = bounds::design_plant(&arm, &w, 91).context("design")?;
         design_toml(&base, &d, None)
     };
     match &a.out {
@@ -526,45 +552,28 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
         if a.coulomb { "on" } else { "off" },
         m = a.max_speed
     );
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(a.seed);
-    let pi = std::f64::consts::PI;
-    let initial: Vec<PlantState<2>> = (0..a.runs)
-        .map(|_| PlantState {
-            q: Vector::<2>::new(rng.gen_range(-pi..pi), rng.gen_range(-pi..pi)),
-            dq: Vector::<2>::new(
-                rng.gen_range(-a.max_speed..=a.max_speed),
-                rng.gen_range(-a.max_speed..=a.max_speed),
-            ),
-        })
-        .collect();
+    let spec = MonteCarloSpec {
+        runs: a.runs,
+        seed: a.seed,
+        max_speed: a.max_speed,
+        horizon: a.horizon,
+        substep: a.substep,
+        tol: a.tol,
+    };
     let bar = ProgressBar::new(a.runs as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let results: Vec<anyhow::Result<ConvergenceRun<2>>> = initial
-        .par_iter()
-        .map(|x0| {
-            let r = bounds::convergence_run(&cfg, arm, *x0, a.horizon, a.substep, a.tol)
-                .map_err(|e| anyhow::anyhow!("{e}"));
-            bar.inc(1);
-            r
-        })
-        .collect();
+    let mc = studies::monte_carlo(&cfg, &arm, &spec, &|| bar.inc(1));
     bar.finish_and_clear();
-    let results: Vec<ConvergenceRun<2>> = results.into_iter().collect::<anyhow::Result<_>>()?;
-    let converged = results.iter().filter(|r| r.converged).count();
-    let slowest = results.iter().filter(|r| r.converged).max_by(|x, y| {
-        x.settle
-            .partial_cmp(&y.settle)
-            .unwrap_or(std::cmp::Ordering::Equal)
-    });
-    let peak = results.iter().map(|r| r.peak_torque).fold(0.0, f64::max);
+    let mc = mc.map_err(|e| anyhow::anyhow!("{e}"))?;
+    let converged = mc.converged;
     println!(
         "montecarlo: runs={} converged={} tol={} horizon={} peak_torque={:.1}",
-        a.runs, converged, a.tol, a.horizon, peak
+        a.runs, converged, a.tol, a.horizon, mc.peak_torque
     );
-    if let Some(s) = slowest {
+    if let Some(s) = mc.slowest_run().map(|r| &r.result) {
         println!(
             "slowest converged: settles to {} rad at t = {:.2} s from q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s",
             a.tol,
@@ -575,7 +584,7 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
             s.initial.dq[1]
         );
     }
-    for r in results.iter().filter(|r| !r.converged).take(10) {
+    for r in mc.failures().map(|r| &r.result).take(10) {
         println!(
             "not converged: q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s, |dq| = {:.4} rad at t = {:.1} s",
             r.initial.q[0], r.initial.q[1], r.initial.dq[0], r.initial.dq[1], r.final_error, r.stopped_at
@@ -618,47 +627,14 @@ fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
         if base.plant.coulomb { "on" } else { "off" }
     );
     let bar = ProgressBar::new(a.stiffness.len() as u64);
-    let rows: Vec<anyhow::Result<String>> = a
+    let wished: Vec<Vector<2>> = a
         .stiffness
-        .par_iter()
-        .map(|&k1| {
-            let mut w = w0;
-            w.stiffness = Some(Vector::<2>::new(k1, 155.0));
-            let (_, d) =
-                bounds::design_plant(&arm, &w, 91).map_err(|e| anyhow::anyhow!("design: {e}"))?;
-            let r = ofpid_plant::simulate(
-                &d.config,
-                arm,
-                &ofpid_plant::SensorConfig::default(),
-                &ofpid_plant::ActuatorConfig::default(),
-                &settings,
-            )
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-            let m = &r.metrics;
-            let t = |x: Option<f64>| x.map_or("never".to_string(), |t| format!("{t:.2}"));
-            let c = &d.config;
-            bar.inc(1);
-            Ok(format!(
-                "{:>8.0} {:>8.0} {:>8.1} {:>8.1} {:>9.0} {:>9.0} {:>8} {:>8} {:>8} {:>8} {:>5}",
-                c.kp[0] + c.ki[0],
-                c.kp[1] + c.ki[1],
-                c.kp[0],
-                c.kp[1],
-                m.peak_torque[0],
-                m.peak_torque[1],
-                t(m.settling_10mrad[0]),
-                t(m.settling_10mrad[1]),
-                t(m.settling_1mrad[0]),
-                t(m.settling_1mrad[1]),
-                if d.conditions.certified() {
-                    "yes"
-                } else {
-                    "NO"
-                }
-            ))
-        })
+        .iter()
+        .map(|&k1| Vector::<2>::new(k1, 155.0))
         .collect();
+    let rows = studies::tradeoff(&arm, &w0, &wished, &settings, 91, &|| bar.inc(1));
     bar.finish_and_clear();
+    let rows = rows.context("design")?;
     println!(
         "{:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>5}",
         "K1",
@@ -673,8 +649,27 @@ fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
         "ts2 1m",
         "cert"
     );
-    for r in rows {
-        println!("{}", r?);
+    let t = |x: Option<f64>| x.map_or("never".to_string(), |t| format!("{t:.2}"));
+    for r in &rows {
+        let (m, c) = (&r.metrics, &r.design.config);
+        println!(
+            "{:>8.0} {:>8.0} {:>8.1} {:>8.1} {:>9.0} {:>9.0} {:>8} {:>8} {:>8} {:>8} {:>5}",
+            c.kp[0] + c.ki[0],
+            c.kp[1] + c.ki[1],
+            c.kp[0],
+            c.kp[1],
+            m.peak_torque[0],
+            m.peak_torque[1],
+            t(m.settling_10mrad[0]),
+            t(m.settling_10mrad[1]),
+            t(m.settling_1mrad[0]),
+            t(m.settling_1mrad[1]),
+            if r.design.conditions.certified() {
+                "yes"
+            } else {
+                "NO"
+            }
+        );
     }
     println!("(K = Kp + Ki in N m/rad; ts = settling time in s to 0.01 / 0.001 rad; lambda is fixed by (20))");
     Ok(())

@@ -34,15 +34,16 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    let ok = |r: anyhow::Result<()>| r.map(|()| std::process::ExitCode::SUCCESS);
     let result = match Cli::parse().command {
-        Command::Simulate(args) => simulate::run(&args),
-        Command::Preset(args) => preset::run(&args),
+        Command::Simulate(args) => ok(simulate::run(&args)),
+        Command::Preset(args) => ok(preset::run(&args)),
         Command::Gains(args) => gains::run(&args),
-        Command::Drive(args) => drive::run(&args),
-        Command::VirtualDrive(args) => virtual_drive::run(&args),
+        Command::Drive(args) => ok(drive::run(&args)),
+        Command::VirtualDrive(args) => ok(virtual_drive::run(&args)),
     };
     match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE

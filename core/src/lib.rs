@@ -19,7 +19,6 @@
 //! microcontroller drive.
 #![cfg_attr(not(feature = "std"), no_std)]
 
-pub mod conditions;
 pub mod config;
 pub mod error;
 pub mod regulator;

@@ -19,7 +19,8 @@ use crate::sensor::{Sensor, SensorConfig};
 use crate::Vector;
 use ofpid_core::{Regulator, RegulatorConfig};
 use serde::{Deserialize, Serialize};
-use std::io::{self, Write};
+
+pub use crate::trace::{Sample, Trace};
 
 /// Run settings (`[simulation]` in TOML); all fields optional.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -73,71 +74,6 @@ impl<const N: usize> SimSettings<N> {
             q: self.initial_q,
             dq: self.initial_dq,
         }
-    }
-}
-
-/// What happened at one sample `t_k`, before the robot moves on to `t_{k+1}`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample<const N: usize> {
-    /// Time `t_k` (s).
-    pub t: f64,
-    /// True joint positions (rad).
-    pub q: Vector<N>,
-    /// Measured joint positions given to the regulator (rad).
-    pub q_measured: Vector<N>,
-    /// True joint velocities (rad/s).
-    pub dq: Vector<N>,
-    /// Regulator setpoint `q_d` (rad).
-    pub setpoint: Vector<N>,
-    /// Torque commanded by the regulator (N m).
-    pub tau: Vector<N>,
-    /// Torque applied to the robot over `[t_k, t_{k+1})` after the actuator (N m).
-    pub tau_applied: Vector<N>,
-}
-
-impl<const N: usize> Sample<N> {
-    /// Position error `q - q_d` (rad), the paper's `dq` (eq. 11).
-    pub fn error(&self) -> Vector<N> {
-        self.q - self.setpoint
-    }
-}
-
-/// Every sample of a run, from `t = 0`.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Trace<const N: usize> {
-    /// Samples in time order, one per sampling period.
-    pub samples: Vec<Sample<N>>,
-}
-
-impl<const N: usize> Trace<N> {
-    /// Sampling period of the run (s), from the first two samples (0 if fewer).
-    pub fn period(&self) -> f64 {
-        match self.samples.as_slice() {
-            [a, b, ..] => b.t - a.t,
-            _ => 0.0,
-        }
-    }
-
-    /// Writes the trace as CSV: `t,q1..qN,tau1..tauN` (rad, N m), then `q_meas1..N`
-    /// (rad), `dq1..N` (rad/s), `tau_applied1..N` (N m) and `e1..N = q - q_d` (rad).
-    pub fn write_csv<W: Write>(&self, mut w: W) -> io::Result<()> {
-        let mut header = String::from("t");
-        for name in ["q", "tau", "q_meas", "dq", "tau_applied", "e"] {
-            for j in 1..=N {
-                header.push_str(&format!(",{name}{j}"));
-            }
-        }
-        writeln!(w, "{header}")?;
-        for s in &self.samples {
-            write!(w, "{}", s.t)?;
-            for v in [s.q, s.tau, s.q_measured, s.dq, s.tau_applied, s.error()] {
-                for x in v.iter() {
-                    write!(w, ",{x}")?;
-                }
-            }
-            writeln!(w)?;
-        }
-        w.flush()
     }
 }
 

@@ -14,22 +14,23 @@
 
 pub mod actuator;
 pub mod arm;
-pub mod bounds;
 pub mod closed_loop;
 pub mod error;
 pub mod metrics;
 pub mod plant;
 pub mod robot;
 pub mod sensor;
+pub mod trace;
 
 pub use actuator::{Actuator, ActuatorConfig};
 pub use arm::{ArmParams, TwoLinkArm};
-pub use closed_loop::{simulate, ClosedLoop, Sample, SimResult, SimSettings, Trace};
+pub use closed_loop::{simulate, ClosedLoop, SimResult, SimSettings};
 pub use error::SimError;
 pub use metrics::Metrics;
 pub use plant::{Coulomb, Plant};
 pub use robot::{PlantState, RobotSim, DEFAULT_SUBSTEP};
 pub use sensor::{Sensor, SensorConfig};
+pub use trace::{Sample, Trace};
 
 pub use ofpid_core::Vector;
 

@@ -1,7 +1,7 @@
 //! Figures of merit of a closed-loop [`Trace`]: peak torque, overshoot, settling times,
 //! final error and IAE, per joint, all from the *true* positions.
 
-use crate::closed_loop::Trace;
+use crate::trace::Trace;
 use crate::Vector;
 
 /// Figures of merit of one run, per joint.

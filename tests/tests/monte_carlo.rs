@@ -12,14 +12,20 @@ use ofpid_tests::{ofpid_bin, scratch_dir};
 use std::process::{Command, Output};
 
 fn run(args: &[&str], dir: &std::path::Path) -> Output {
+    run_expecting(args, dir, 0)
+}
+
+/// Runs `ofpid` and asserts its exit status.
+fn run_expecting(args: &[&str], dir: &std::path::Path, code: i32) -> Output {
     let out = Command::new(ofpid_bin())
         .args(args)
         .current_dir(dir)
         .output()
         .expect("run ofpid");
-    assert!(
-        out.status.success(),
-        "ofpid {args:?} failed:\nstdout: {}\nstderr: {}",
+    assert_eq!(
+        out.status.code(),
+        Some(code),
+        "ofpid {args:?}:\nstdout: {}\nstderr: {}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
@@ -163,7 +169,8 @@ fn certified_gains_converge_from_random_states_and_the_toml_simulates() {
 fn check_reports_the_papers_gains_as_not_certified() {
     let dir = scratch_dir("gains-check-paper");
     for (preset, c23) in [("paper", "FAILS"), ("paper-kp150", "holds")] {
-        let out = run(&["gains", "check", "--preset", preset], &dir);
+        // Not certified: exit status 1, and the table is still printed.
+        let out = run_expecting(&["gains", "check", "--preset", preset], &dir, 1);
         let text = String::from_utf8_lossy(&out.stdout);
         let row = |name: &str| {
             text.lines()

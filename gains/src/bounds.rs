@@ -1,5 +1,5 @@
 //! Bounds of a [`Plant`]'s dynamics over its joint space, for the stability conditions
-//! (20)-(24) of the paper ([`ofpid_core::conditions`]), and gain design for a plant.
+//! (20)-(24) of the paper ([`crate::conditions`]), and gain design for a plant.
 //!
 //! * `lambda_m(M)`, `lambda_M(M)`: eigenvalues of `M(q)` sampled on a grid over the torus
 //!   `[0, 2 pi)^N` (revolute joints: `M` is periodic), widened by a margin of 1.5 times the
@@ -8,24 +8,22 @@
 //! * `C_M` with `|C(q, x)| <= C_M |x|`: `C` is linear in `x`, so per `q` the supremum over the
 //!   unit sphere is sampled (N <= 3: a lattice of directions, plus 2 %) or bounded by
 //!   `sqrt(sum_k |C(q, e_k)|^2)` (any N, rigorous by Cauchy-Schwarz); then the same `q` margin.
-//! * (23)/(24): a [`Plant`] is a [`GravityModel`]; the core evaluates them on a grid of `dq`
-//!   around `q_d` plus an analytic tail ([`ofpid_core::conditions::gravity_conditions`]).
+//! * (23)/(24): a [`Plant`] is a [`GravityModel`] ([`PlantGravity`]); they are evaluated on a
+//!   grid of `dq` around `q_d` plus an analytic tail ([`crate::grid::gravity_conditions`]).
 //!
 //! [`arm_bounds_analytic`] gives the two-link arm's bounds from closed forms, as a cross-check.
-//! [`design_for_settling`] wraps the core designer and verifies the settling time by simulation.
+//! [`design_for_settling`] wraps the designer ([`crate::design()`]) and verifies the settling
+//! time by simulation.
 
-use crate::arm::{ArmParams, TwoLinkArm};
-use crate::closed_loop::{simulate, ClosedLoop, SimResult, SimSettings};
-use crate::error::SimError;
-use crate::plant::Plant;
-use crate::robot::PlantState;
-use crate::{ActuatorConfig, Matrix, SensorConfig, Vector};
+use crate::conditions::{self, Conditions, Gravity, GravityModel, RobotBounds};
+use crate::design::{self, Design, DesignError, Wishes};
+use crate::grid::{for_each_index, GridSpec};
 use nalgebra::DMatrix;
-use ofpid_core::conditions::{
-    self, for_each_index, Conditions, Design, DesignError, Gravity, GravityModel, GridSpec,
-    RobotBounds, Wishes,
-};
 use ofpid_core::RegulatorConfig;
+use ofpid_plant::{
+    simulate, ActuatorConfig, ArmParams, Matrix, Plant, SensorConfig, SimResult, SimSettings,
+    TwoLinkArm, Vector,
+};
 
 /// A plant seen as the gravity model of (23)/(24).
 #[derive(Debug, Clone, Copy)]
@@ -230,7 +228,7 @@ pub fn check_plant<P: Plant<N>, const N: usize>(
     Ok((b, c))
 }
 
-/// Designs certified gains for `plant` ([`conditions::design`]) with the plant's sampled
+/// Designs certified gains for `plant` ([`design::design`]) with the plant's sampled
 /// bounds and joint inertias.
 pub fn design_plant<P: Plant<N>, const N: usize>(
     plant: &P,
@@ -241,7 +239,7 @@ pub fn design_plant<P: Plant<N>, const N: usize>(
     let mut w = *wishes;
     w.joint_inertia = b.joint_inertia;
     let g = PlantGravity(plant);
-    let d = conditions::design(&b.bounds, &g, &w)?;
+    let d = design::design(&b.bounds, &g, &w)?;
     Ok((b, d))
 }
 
@@ -262,13 +260,17 @@ pub struct SettlingDesign<const N: usize> {
 /// (`wishes.initial_q` at rest to `wishes.setpoint`, on `plant` as given) is within `target`:
 /// the analytic estimate of the designer is tightened until the simulation meets it (at most
 /// 8 iterations). `settings` give the duration (raised to `3 target` if shorter) and substep.
+///
+/// Every iteration's gains are certified (else the [`DesignError`] of [`design::design`]); if
+/// the target is missed after 8 iterations, the last design is returned with its simulated
+/// `settle`, for the caller to report.
 pub fn design_for_settling<P: Plant<N> + Clone, const N: usize>(
     plant: &P,
     wishes: &Wishes<N>,
     target: f64,
     settings: &SimSettings<N>,
     points: usize,
-) -> Result<SettlingDesign<N>, SimError> {
+) -> Result<SettlingDesign<N>, DesignError> {
     let b = sampled_bounds(plant, points);
     let g = PlantGravity(plant);
     let mut w = *wishes;
@@ -282,15 +284,7 @@ pub fn design_for_settling<P: Plant<N> + Clone, const N: usize>(
     let mut best: Option<SettlingDesign<N>> = None;
     for it in 1..=8 {
         w.settle = Some(aim);
-        let d = conditions::design(&b.bounds, &g, &w).map_err(|e| match e {
-            DesignError::Config(c) => SimError::config("gains")(c),
-            DesignError::NoKp => SimError::config("gains")(ofpid_core::ConfigError {
-                field: "kp",
-                joint: None,
-                value: f64::NAN,
-                reason: "no Kp satisfies (23)/(24) on the grid",
-            }),
-        })?;
+        let d = design::design(&b.bounds, &g, &w)?;
         let sim = simulate(
             &d.config,
             plant.clone(),
@@ -320,90 +314,6 @@ pub fn design_for_settling<P: Plant<N> + Clone, const N: usize>(
         best = Some(out);
     }
     Ok(best.expect("at least one iteration"))
-}
-
-/// Outcome of one closed-loop run from an arbitrary initial state ([`convergence_run`]).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ConvergenceRun<const N: usize> {
-    /// Initial positions (rad) and velocities (rad/s).
-    pub initial: PlantState<N>,
-    /// `|q - q_d| < tol` on every joint from `settle` on, up to the end of the run.
-    pub converged: bool,
-    /// Time after which `max_i |q_i - q_d,i| < tol` held for the rest of the run (s).
-    pub settle: Option<f64>,
-    /// Largest `|q_i - q_d,i|` at the end of the run (rad).
-    pub final_error: f64,
-    /// Where the run ended (s): the horizon, or earlier at rest at the equilibrium.
-    pub stopped_at: f64,
-    /// Largest commanded `|tau_i|` (N m).
-    pub peak_torque: f64,
-}
-
-/// Runs `cfg` on `plant` from `initial` (the regulator's filter starts from the first
-/// measurement, `v(0) = 0`) for at most `horizon` seconds with RK4 substep `substep`, without
-/// storing a trace. It stops early once the robot is at rest at the equilibrium, i.e.
-/// `|dq| < tol/10`, `|q'| < tol/10` rad/s and `|tau - G(q)| < 1e-3 (1 + |G(q)|)` N m on every
-/// joint: there the linearisation's exponential stability keeps it within `tol`.
-pub fn convergence_run<P: Plant<N>, const N: usize>(
-    cfg: &RegulatorConfig<N>,
-    plant: P,
-    initial: PlantState<N>,
-    horizon: f64,
-    substep: f64,
-    tol: f64,
-) -> Result<ConvergenceRun<N>, SimError> {
-    let settings = SimSettings {
-        duration: horizon,
-        initial_q: initial.q,
-        initial_dq: initial.dq,
-        substep,
-    };
-    let mut cl = ClosedLoop::from_config(
-        cfg,
-        plant,
-        &SensorConfig::default(),
-        &ActuatorConfig::default(),
-        &settings,
-    )?;
-    let samples = (horizon / cl.period()).round() as usize;
-    let mut last_out = Some(0.0);
-    let mut peak: f64 = 0.0;
-    let mut err: f64 = f64::INFINITY;
-    let mut t_end = 0.0;
-    for _ in 0..=samples {
-        let x = cl.step()?;
-        let e = x.error().abs().max();
-        err = e;
-        t_end = x.t;
-        peak = peak.max(x.tau.abs().max());
-        if e.is_nan() || e >= tol {
-            last_out = if e.is_finite() {
-                Some(x.t + cl.period())
-            } else {
-                None
-            };
-            if !e.is_finite() || x.dq.abs().max() > 1e4 {
-                break;
-            }
-            continue;
-        }
-        if e < 0.1 * tol && x.dq.abs().max() < 0.1 * tol {
-            let g = cl.robot().plant().gravity(&x.q);
-            let resid = (x.tau - g).abs().max();
-            if resid < 1e-3 * (1.0 + g.abs().max()) {
-                break;
-            }
-        }
-    }
-    let converged = err < tol && last_out.is_some();
-    Ok(ConvergenceRun {
-        initial,
-        converged,
-        settle: if converged { last_out } else { None },
-        final_error: err,
-        stopped_at: t_end,
-        peak_torque: peak,
-    })
 }
 
 /// The paper's arm without Coulomb friction (the model of the proof).
@@ -505,27 +415,5 @@ mod tests {
         let c = conditions::check(&d.config, &b.bounds, Gravity::Model(&g, fine)).unwrap();
         assert!(c.certified(), "{c:?}");
         assert!(d.config.lambda < b.bounds.viscous.min() / c.c0);
-    }
-
-    #[test]
-    fn convergence_run_converges_and_does_not_depend_on_the_substep() {
-        let arm = paper_arm_without_coulomb();
-        let cfg = RegulatorConfig::paper();
-        let x0 = PlantState {
-            q: Vector::<2>::new(2.0, -1.0),
-            dq: Vector::<2>::new(5.0, -5.0),
-        };
-        let a = convergence_run(&cfg, arm, x0, 30.0, 1e-3, 1e-3).unwrap();
-        let b = convergence_run(&cfg, arm, x0, 30.0, 1e-4, 1e-3).unwrap();
-        assert!(a.converged && b.converged, "{a:?} {b:?}");
-        let (ta, tb) = (a.settle.unwrap(), b.settle.unwrap());
-        assert!((ta - tb).abs() <= 0.01, "{ta} vs {tb}");
-        assert!(a.stopped_at < 30.0 && a.final_error < 1e-4, "{a:?}");
-        // A regulator too weak to hold the arm (Kp + Ki = 1 against 40 N m of gravity) does not.
-        let mut weak = cfg;
-        weak.kp = Vector::<2>::new(0.5, 0.5);
-        weak.ki = Vector::<2>::new(0.5, 0.5);
-        let c = convergence_run(&weak, arm, x0, 5.0, 1e-3, 1e-3).unwrap();
-        assert!(!c.converged && c.settle.is_none());
     }
 }

@@ -1,0 +1,363 @@
+//! Conditions (23) and (24) on a grid: gravity figures sampled over the torus, the box of
+//! `dq` outside of which an analytic tail bound proves them, the grid evaluation itself
+//! ([`gravity_conditions`]) and the smallest common `Kp` scale the designer needs.
+//!
+//! Units: `q`, `dq` in rad, `G` in N m, `U` in J, gains in N m/rad.
+
+use crate::conditions::{min_of, GravityModel};
+use crate::lemma::lemma1;
+use ofpid_core::{Saturation, Vector};
+
+/// Resolution of the grids used for (23)/(24).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GridSpec {
+    /// Points per joint over `[0, 2 pi)` for the spread of `G` and `U`.
+    pub torus: usize,
+    /// Uniformly spaced points per joint over the box `[-R_j, R_j]` of `dq` (made odd).
+    pub uniform: usize,
+    /// Geometrically spaced points per joint and sign from `delta/100` to `R_j`, so that
+    /// the limit `dq -> 0` of the ratios is resolved.
+    pub near_zero: usize,
+}
+
+impl GridSpec {
+    /// A grid for 2 joints: about 10^5 points, a few tens of ms in release.
+    pub const DEFAULT: Self = Self {
+        torus: 181,
+        uniform: 241,
+        near_zero: 60,
+    };
+    /// A coarse grid for searches.
+    pub const COARSE: Self = Self {
+        torus: 73,
+        uniform: 101,
+        near_zero: 30,
+    };
+
+    fn axis_len(&self) -> usize {
+        (self.uniform | 1) + 2 * self.near_zero + 4
+    }
+}
+
+impl Default for GridSpec {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+/// Gravity figures at a setpoint, from sampling the torus `[0, 2 pi)^N`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GravityStats<const N: usize> {
+    /// `G(q_d)` (N m).
+    pub g_d: Vector<N>,
+    /// `U(q_d)` (J).
+    pub u_d: f64,
+    /// `dG_i/dq_i` at `q_d` (N m/rad), central differences.
+    pub stiffness: Vector<N>,
+    /// `max G_i - min G_i` over the torus, plus 5 % (N m).
+    pub spread: Vector<N>,
+    /// `U(q_d) - min U` over the torus, plus 5 % (J).
+    pub u_drop: f64,
+}
+
+/// Samples `model` over the torus with `points` per joint and differentiates at `q_d`.
+pub fn gravity_stats<const N: usize>(
+    model: &dyn GravityModel<N>,
+    setpoint: &Vector<N>,
+    points: usize,
+) -> GravityStats<N> {
+    let points = points.max(8);
+    let mut gmin = Vector::<N>::repeat(f64::INFINITY);
+    let mut gmax = Vector::<N>::repeat(f64::NEG_INFINITY);
+    let mut umin = f64::INFINITY;
+    let step = 2.0 * core::f64::consts::PI / points as f64;
+    for_each_index::<N>(points, |idx| {
+        let q = Vector::<N>::from_fn(|j, _| idx[j] as f64 * step);
+        let g = model.gravity(&q);
+        for j in 0..N {
+            gmin[j] = gmin[j].min(g[j]);
+            gmax[j] = gmax[j].max(g[j]);
+        }
+        umin = umin.min(model.potential(&q));
+    });
+    let g_d = model.gravity(setpoint);
+    let u_d = model.potential(setpoint);
+    umin = umin.min(u_d);
+    let h = 1e-5;
+    let stiffness = Vector::<N>::from_fn(|j, _| {
+        let mut qp = *setpoint;
+        let mut qm = *setpoint;
+        qp[j] += h;
+        qm[j] -= h;
+        (model.gravity(&qp)[j] - model.gravity(&qm)[j]) / (2.0 * h)
+    });
+    GravityStats {
+        g_d,
+        u_d,
+        stiffness,
+        spread: (gmax - gmin) * 1.05,
+        u_drop: (u_d - umin) * 1.05 + 1e-12,
+    }
+}
+
+/// Calls `f` with every index vector of `{0..points}^N` (an odometer; no allocation).
+pub fn for_each_index<const N: usize>(points: usize, mut f: impl FnMut(&[usize; N])) {
+    let mut idx = [0usize; N];
+    if points == 0 {
+        return;
+    }
+    loop {
+        f(&idx);
+        let mut j = 0;
+        loop {
+            if j == N {
+                return;
+            }
+            idx[j] += 1;
+            if idx[j] < points {
+                break;
+            }
+            idx[j] = 0;
+            j += 1;
+        }
+    }
+}
+
+/// The `k`-th grid point of an axis with box radius `r` (rad).
+pub(crate) fn axis_point(grid: &GridSpec, sat: &Saturation, r: f64, k: usize) -> f64 {
+    let nu = grid.uniform | 1;
+    if k < nu {
+        // exact 0 in the middle: r (2k - (nu-1)) / (nu-1)
+        return r * (2.0 * k as f64 - (nu - 1) as f64) / (nu - 1) as f64;
+    }
+    let k = k - nu;
+    let ng = grid.near_zero;
+    if k < 2 * ng {
+        let lo = sat.delta() * 1e-2;
+        let i = k / 2;
+        let x = if ng > 1 {
+            lo * libm::pow(r / lo, i as f64 / (ng - 1) as f64)
+        } else {
+            lo
+        };
+        let x = x.min(r);
+        return if k % 2 == 0 { x } else { -x };
+    }
+    let special = [sat.delta(), -sat.delta(), sat.beta(), -sat.beta()];
+    special[k - 2 * ng].clamp(-r, r)
+}
+
+/// (23)/(24) ratios over all `dq`, as computed by [`gravity_conditions`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GravityCheck<const N: usize> {
+    /// Lower bound of `inf [U - U_d - dq.G_d + (1/4) dq^T Kp dq] / |s|^2` (primary (23)).
+    pub r23: f64,
+    /// The same with `(1/2) dq^T Kp dq`.
+    pub r23_half: f64,
+    /// Lower bound of `inf [s^T (G(q) - G_d) + s^T Kp dq] / |s|^2` (24).
+    pub r24: f64,
+    /// Grid point of the worst (23) ratio (rad).
+    pub at23: Vector<N>,
+    /// Grid point of the worst (23)-with-1/2 ratio (rad).
+    pub at23_half: Vector<N>,
+    /// Grid point of the worst (24) ratio (rad).
+    pub at24: Vector<N>,
+    /// Half-widths of the box of `dq` that was gridded (rad).
+    pub radius: Vector<N>,
+}
+
+/// Box half-widths `R_j` outside of which the analytic tail bounds give ratios of at least
+/// `t23` for (23) with factor `c23` and `t24` for (24).
+///
+/// (24): each term `s_i (dG_i + kp_i dq_i) >= -beta^alpha gamma_i =: -N_i`, and for
+/// `|dq_j| >= beta` the term `j` is `>= beta^alpha (kp_j |dq_j| - gamma_j)`; so outside
+/// `R_j = max(beta, (sum N + t24 n beta^(2 alpha)) / (beta^alpha kp_j))` the sum is
+/// `>= t24 n beta^(2 alpha) >= t24 |s|^2`.
+/// (23): `LHS >= -U_drop + sum_i (c kp_i dq_i^2 - |G_di| |dq_i|)`, each term
+/// `>= -G_di^2/(4 c kp_i)`; `R_j` solves `c kp_j R^2 - |G_dj| R = W_j` with
+/// `W_j = U_drop + sum_{i != j} G_di^2/(4 c kp_i) + t23 n beta^(2 alpha)`.
+pub fn tail_radius<const N: usize>(
+    stats: &GravityStats<N>,
+    sat: &Saturation,
+    kp: &Vector<N>,
+    c23: f64,
+    t23: f64,
+    t24: f64,
+) -> Vector<N> {
+    let lvl = sat.level();
+    let n = N as f64;
+    let sum_n: f64 = stats.spread.iter().map(|g| lvl * g).sum();
+    let quad: Vector<N> = Vector::from_fn(|i, _| stats.g_d[i] * stats.g_d[i] / (4.0 * c23 * kp[i]));
+    let quad_sum: f64 = quad.iter().sum();
+    Vector::from_fn(|j, _| {
+        let r24 = sat
+            .beta()
+            .max((sum_n + t24 * n * lvl * lvl) / (lvl * kp[j]));
+        let w = stats.u_drop + quad_sum - quad[j] + t23 * n * lvl * lvl;
+        let g = stats.g_d[j].abs();
+        let ck = c23 * kp[j];
+        let r23 = (g + libm::sqrt(g * g + 4.0 * ck * w)) / (2.0 * ck);
+        1.05 * r24.max(r23)
+    })
+}
+
+/// Evaluates the (23) and (24) ratios for setpoint `q_d` and gains `kp` over all `dq`:
+/// on a grid over the box of [`tail_radius`] (uniform plus geometric towards 0) and, outside
+/// it, by the analytic tail bound. The ratios reported are the minimum of the grid minimum
+/// and the tail bound, so they are lower bounds up to the grid's resolution.
+///
+/// `half_kd` is `lambda_M(Kd)/2`; it sets the tail target of (24).
+pub fn gravity_conditions<const N: usize>(
+    model: &dyn GravityModel<N>,
+    sat: &Saturation,
+    setpoint: &Vector<N>,
+    kp: &Vector<N>,
+    half_kd: f64,
+    grid: GridSpec,
+) -> GravityCheck<N> {
+    let stats = gravity_stats(model, setpoint, grid.torus);
+    let lemma = lemma1(sat);
+    let (kp_min, _) = min_of(kp);
+    // Tail targets well above the usual infimum (which is near dq = 0 or at moderate dq).
+    let t23 = kp_min / (lemma.rho * lemma.rho);
+    let t24 = half_kd + 2.0 * kp_min / lemma.rho;
+    let radius = tail_radius(&stats, sat, kp, 0.25, t23, t24);
+    let mut out = GravityCheck {
+        r23: t23,
+        r23_half: t23,
+        r24: t24,
+        at23: Vector::repeat(f64::INFINITY),
+        at23_half: Vector::repeat(f64::INFINITY),
+        at24: Vector::repeat(f64::INFINITY),
+        radius,
+    };
+    for_each_index::<N>(grid.axis_len(), |idx| {
+        let dq = Vector::<N>::from_fn(|j, _| axis_point(&grid, sat, radius[j], idx[j]));
+        let Some(p) = point_terms(model, sat, setpoint, &stats, &dq) else {
+            return;
+        };
+        let quad: f64 = (0..N).map(|j| kp[j] * dq[j] * dq[j]).sum();
+        let lin: f64 = (0..N).map(|j| kp[j] * p.sdq[j]).sum();
+        let r23 = (p.h0 + 0.25 * quad) / p.s2;
+        let r23h = (p.h0 + 0.5 * quad) / p.s2;
+        let r24 = (p.sg + lin) / p.s2;
+        if r23 < out.r23 {
+            out.r23 = r23;
+            out.at23 = dq;
+        }
+        if r23h < out.r23_half {
+            out.r23_half = r23h;
+            out.at23_half = dq;
+        }
+        if r24 < out.r24 {
+            out.r24 = r24;
+            out.at24 = dq;
+        }
+    });
+    out
+}
+
+/// Terms of (23)/(24) at one `dq` that do not depend on `Kp`.
+pub(crate) struct PointTerms<const N: usize> {
+    /// `|s(dq)|^2`.
+    s2: f64,
+    /// `s^T (G(q) - G_d)`.
+    sg: f64,
+    /// `s_i dq_i`.
+    sdq: Vector<N>,
+    /// `U(q) - U_d - dq^T G_d`.
+    h0: f64,
+}
+
+pub(crate) fn point_terms<const N: usize>(
+    model: &dyn GravityModel<N>,
+    sat: &Saturation,
+    setpoint: &Vector<N>,
+    stats: &GravityStats<N>,
+    dq: &Vector<N>,
+) -> Option<PointTerms<N>> {
+    // Below delta/1000 on every joint the ratios are rounding noise; their limit at 0 is
+    // resolved by the geometric points down to delta/100.
+    if dq.iter().all(|x| x.abs() < 1e-3 * sat.delta()) {
+        return None;
+    }
+    let s = dq.map(|x| sat.s(x));
+    let s2 = s.dot(&s);
+    let q = setpoint + dq;
+    let dg = model.gravity(&q) - stats.g_d;
+    Some(PointTerms {
+        s2,
+        sg: s.dot(&dg),
+        sdq: s.component_mul(dq),
+        h0: model.potential(&q) - stats.u_d - dq.dot(&stats.g_d),
+    })
+}
+
+/// The smallest `mu >= 0` such that `kp = base + mu w` meets (23) (1/4 reading) with ratio
+/// `>= t23` and (24) with ratio `>= t24` on the grid over the box for `kp = base + mu_lo w`
+/// (valid for every `mu >= mu_lo`). Returns `None` if no `mu` works (a grid point where the
+/// free gains have no effect fails).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn min_scale<const N: usize>(
+    model: &dyn GravityModel<N>,
+    sat: &Saturation,
+    setpoint: &Vector<N>,
+    stats: &GravityStats<N>,
+    base: &Vector<N>,
+    w: &Vector<N>,
+    t23: f64,
+    t24: f64,
+    grid: GridSpec,
+) -> Option<f64> {
+    let mut mu_lo = 1.0f64;
+    for _ in 0..40 {
+        let kp_lo = base + w * mu_lo;
+        let radius = tail_radius(stats, sat, &kp_lo, 0.25, t23, t24);
+        let mut need = 0.0f64;
+        let mut impossible = false;
+        for_each_index::<N>(grid.axis_len(), |idx| {
+            let dq = Vector::<N>::from_fn(|j, _| axis_point(&grid, sat, radius[j], idx[j]));
+            let Some(p) = point_terms(model, sat, setpoint, stats, &dq) else {
+                return;
+            };
+            let quad_b: f64 = (0..N).map(|j| base[j] * dq[j] * dq[j]).sum();
+            let quad_w: f64 = (0..N).map(|j| w[j] * dq[j] * dq[j]).sum();
+            let lin_b: f64 = (0..N).map(|j| base[j] * p.sdq[j]).sum();
+            let lin_w: f64 = (0..N).map(|j| w[j] * p.sdq[j]).sum();
+            // (24): sg + lin_b + mu lin_w >= t24 s2
+            let deficit24 = t24 * p.s2 - p.sg - lin_b;
+            let tol24 = 1e-9 * (t24 * p.s2 + p.sg.abs() + lin_b.abs());
+            if deficit24 > tol24 {
+                if lin_w > 0.0 {
+                    need = need.max(deficit24 / lin_w);
+                } else {
+                    impossible = true;
+                }
+            }
+            // (23): h0 + (quad_b + mu quad_w)/4 >= t23 s2
+            let deficit23 = t23 * p.s2 - p.h0 - 0.25 * quad_b;
+            let tol23 = 1e-9 * (t23 * p.s2 + p.h0.abs() + quad_b);
+            if deficit23 > tol23 {
+                if quad_w > 0.0 {
+                    need = need.max(4.0 * deficit23 / quad_w);
+                } else {
+                    impossible = true;
+                }
+            }
+        });
+        if impossible {
+            return None;
+        }
+        if need >= mu_lo {
+            return Some(need);
+        }
+        if mu_lo < 1e-6 {
+            return Some(mu_lo);
+        }
+        mu_lo *= 0.25;
+        if mu_lo < need {
+            mu_lo = need.max(1e-9);
+        }
+    }
+    Some(mu_lo)
+}

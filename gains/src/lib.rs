@@ -1,0 +1,74 @@
+//! `ofpid-gains`: gain certification for the ofpid regulator, in one place.
+//!
+//! Su, Müller and Zheng prove global asymptotic stability of the regulator of `ofpid-core`
+//! under conditions (20)-(24) on the gains and a few bounds of the robot's dynamics. This
+//! crate holds everything offline about them:
+//!
+//! * [`lemma`]: the constants of Lemma 1 of the saturated function.
+//! * [`conditions`]: the inputs (robot bounds, gravity), the checker of (20)-(24) and its
+//!   verdict ([`Conditions::certified`]).
+//! * [`grid`]: (23)/(24) evaluated on a grid of `dq` with an analytic tail.
+//! * [`design`]: the gain designer, which returns certified gains or a typed [`DesignError`].
+//! * [`bounds`]: the robot bounds sampled from an [`ofpid_plant::Plant`], and checking and
+//!   designing for a plant (with a simulated settling-time target).
+//! * [`studies`]: the Monte Carlo of global convergence (on all cores, reproducible per-run
+//!   seeds) and the stiffness trade-off, as functions that return their data.
+//!
+//! `ofpid-core` keeps only the control law; `ofpid-plant` only the robot and the simulation.
+//! Units throughout: rad, rad/s, N m, s.
+
+pub mod bounds;
+pub mod conditions;
+pub mod design;
+pub mod grid;
+pub mod lemma;
+pub mod studies;
+
+pub use bounds::{
+    arm_bounds_analytic, check_plant, design_for_settling, design_plant, sampled_bounds,
+    PlantGravity, SampledBounds, SettlingDesign,
+};
+pub use conditions::{
+    c0, check, lipschitz_in_s, Condition, Conditions, Gravity, GravityBounds, GravityModel,
+    RobotBounds,
+};
+pub use design::{design, settle_estimate, Binding, Design, DesignError, Wishes};
+pub use grid::{
+    for_each_index, gravity_conditions, gravity_stats, tail_radius, GravityCheck, GravityStats,
+    GridSpec,
+};
+pub use lemma::{lemma1, Lemma1};
+pub use studies::{
+    convergence_run, monte_carlo, run_initial_state, run_seed, tradeoff, ConvergenceRun,
+    MonteCarlo, MonteCarloSpec, TradeoffRow,
+};
+
+use ofpid_core::ConfigError;
+
+/// A refused scalar setting (no joint).
+pub(crate) fn scalar_error(field: &'static str, value: f64, reason: &'static str) -> ConfigError {
+    ConfigError {
+        field,
+        joint: None,
+        value,
+        reason,
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod testing {
+    //! Test fixtures shared by the modules' unit tests.
+    use crate::conditions::GravityModel;
+    use ofpid_core::Vector;
+
+    /// A one-joint "arm" with gravity g sin q, checked by hand.
+    pub struct Pendulum(pub f64);
+    impl GravityModel<1> for Pendulum {
+        fn gravity(&self, q: &Vector<1>) -> Vector<1> {
+            Vector::<1>::new(self.0 * q[0].sin())
+        }
+        fn potential(&self, q: &Vector<1>) -> f64 {
+            -self.0 * q[0].cos()
+        }
+    }
+}
