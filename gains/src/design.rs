@@ -481,4 +481,69 @@ mod tests {
         assert!((d.config.kp[0] + d.config.ki[0] - 100.0).abs() < 1e-9);
         d.config.validate().unwrap();
     }
+
+    /// Without viscous damping on a joint, (20) holds for no `lambda > 0`: a typed error,
+    /// never gains.
+    #[test]
+    fn designer_refuses_an_undamped_joint() {
+        let bounds = RobotBounds {
+            mass_min: 1.0,
+            mass_max: 2.0,
+            coriolis: 0.5,
+            viscous: Vector::<1>::new(0.0),
+        };
+        let w = Wishes::new(Vector::<1>::new(0.5), Vector::<1>::new(2.0));
+        let e = design(&bounds, &Pendulum(2.0), &w).unwrap_err();
+        assert_eq!(
+            e,
+            DesignError::Undamped {
+                joint: 0,
+                viscous: 0.0
+            }
+        );
+        let msg = e.to_string();
+        assert!(
+            msg.contains("no viscous damping") && msg.contains("(20)"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn not_certified_names_the_failing_conditions() {
+        let bounds = RobotBounds {
+            mass_min: 1.0,
+            mass_max: 2.0,
+            coriolis: 0.5,
+            viscous: Vector::<1>::new(0.1),
+        };
+        let mut c = check(
+            &RegulatorConfig {
+                setpoint: Vector::<1>::new(0.0),
+                lambda: 0.05,
+                alpha: 1.0,
+                beta: 1.0,
+                delta: 0.5,
+                kp: Vector::<1>::new(40.0),
+                ki: Vector::<1>::new(10.0),
+                kd: Vector::<1>::new(4.0),
+                a: Vector::<1>::new(20.0),
+                b: Vector::<1>::new(40.0),
+                ..RegulatorConfig::default()
+            },
+            &bounds,
+            Gravity::Model(&Pendulum(2.0), GridSpec::COARSE),
+        )
+        .unwrap();
+        // lambda = 0.05 breaks (20) only (as in the checker's hand-worked case)
+        assert!(!c.c20.holds() && c.c21.holds() && c.c22.holds() && c.c24.holds());
+        c.c23.lhs = -1.0;
+        let e = DesignError::NotCertified {
+            conditions: Box::new(c),
+            rounds: 20,
+        };
+        assert_eq!(
+            e.to_string(),
+            "cannot certify: after 20 rounds the gains still fail (20), (23)"
+        );
+    }
 }
