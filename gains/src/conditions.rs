@@ -43,7 +43,7 @@
 //! [`gravity_conditions`]. With [`GravityBounds`] (Property 4 and a Lipschitz constant) they
 //! are replaced by conservative sufficient conditions.
 //!
-//! The constants of Lemma 1 ([`lemma1`](crate::lemma::lemma1)) are exact over the whole real line (piecewise analysis,
+//! The constants of Lemma 1 ([`lemma1`]) are exact over the whole real line (piecewise analysis,
 //! verified on a fine grid in the tests).
 //!
 //! The grid evaluation of (23)/(24) is in [`crate::grid`], the constants of Lemma 1 in

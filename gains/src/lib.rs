@@ -8,7 +8,7 @@
 //! * [`conditions`]: the inputs (robot bounds, gravity), the checker of (20)-(24) and its
 //!   verdict ([`Conditions::certified`]).
 //! * [`grid`]: (23)/(24) evaluated on a grid of `dq` with an analytic tail.
-//! * [`design`]: the gain designer, which returns certified gains or a typed [`DesignError`].
+//! * [`mod@design`]: the gain designer, which returns certified gains or a typed [`DesignError`].
 //! * [`bounds`]: the robot bounds sampled from an [`ofpid_plant::Plant`], and checking and
 //!   designing for a plant (with a simulated settling-time target).
 //! * [`studies`]: the Monte Carlo of global convergence (on all cores, reproducible per-run
