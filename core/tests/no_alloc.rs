@@ -1,15 +1,28 @@
-//! The control cycle allocates nothing: a counting global allocator watches `step`.
+//! The control cycle allocates nothing: a counting global allocator watches `step`, counting
+//! on the test's own thread only (the harness's threads allocate whenever they like, which
+//! made a process-wide count fail now and then under load).
 
 use ofpid_core::{Regulator, RegulatorConfig, Vector};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    static ALLOCS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCS.with(Cell::get)
+}
+
+fn count() {
+    let _ = ALLOCS.try_with(|n| n.set(n.get() + 1));
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         // SAFETY: forwarded unchanged to the system allocator.
         unsafe { System.alloc(layout) }
     }
@@ -18,7 +31,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        count();
         // SAFETY: forwarded unchanged to the system allocator.
         unsafe { System.realloc(ptr, layout, new) }
     }
@@ -34,7 +47,7 @@ fn step_output_advance_do_not_allocate() {
     let mut sink = 0.0;
     let mut limited = RegulatorConfig::paper();
     limited.torque_limit = Some(Vector::<2>::new(50.0, 50.0));
-    let before = ALLOCS.load(Ordering::SeqCst);
+    let before = allocations();
     for k in 0..10_000 {
         let tau = reg.step(&q).unwrap();
         sink += tau[0] + reg.output(&q).unwrap()[1];
@@ -46,7 +59,7 @@ fn step_output_advance_do_not_allocate() {
         q[0] += 1e-4;
         q[1] -= 2e-4;
     }
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let after = allocations();
     assert!(sink.is_finite());
     assert_eq!(after - before, 0, "the control cycle allocated");
 }
