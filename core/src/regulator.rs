@@ -13,13 +13,19 @@ use crate::saturation::Saturation;
 use crate::state::RegulatorState;
 use crate::Vector;
 
-/// The torque of one sample and which joints were clamped to their limit.
+/// The torque of one sample, which joints were clamped to their limit, and the two internal
+/// signals the torque was made of (what the paper's figures discuss).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Output<const N: usize> {
     /// Commanded joint torques (N m), within the torque limits.
     pub tau: Vector<N>,
     /// `true` for each joint whose torque was clamped.
     pub clamped: [bool; N],
+    /// Velocity estimate of the dirty-derivative filter, `v = qc + B q` (rad/s).
+    pub v: Vector<N>,
+    /// The saturated integral `∫ lambda s(q - q_d) dt` at this sample, before it advances
+    /// (rad s).
+    pub integral: Vector<N>,
 }
 
 /// Su-Müller-Zheng output-feedback PID regulator for `N` joints (eqs. 11-13).
@@ -135,11 +141,13 @@ impl<const N: usize> Regulator<N> {
     fn evaluate_with(&self, q: &Vector<N>, qc: &Vector<N>) -> Output<N> {
         let c = &self.cfg;
         let mut tau = Vector::<N>::zeros();
+        let mut v = Vector::<N>::zeros();
         let mut clamped = [false; N];
         for j in 0..N {
             let dq = q[j] - c.setpoint[j];
-            let v = qc[j] + c.b[j] * q[j];
-            let mut t = -(c.kp[j] + c.ki[j]) * dq - c.ki[j] * self.state.integral[j] - c.kd[j] * v;
+            v[j] = qc[j] + c.b[j] * q[j];
+            let mut t =
+                -(c.kp[j] + c.ki[j]) * dq - c.ki[j] * self.state.integral[j] - c.kd[j] * v[j];
             if let Some(lim) = &c.torque_limit {
                 if t.abs() > lim[j] {
                     t = lim[j].copysign(t);
@@ -148,7 +156,12 @@ impl<const N: usize> Regulator<N> {
             }
             tau[j] = t;
         }
-        Output { tau, clamped }
+        Output {
+            tau,
+            clamped,
+            v,
+            integral: self.state.integral,
+        }
     }
 
     fn advance_with(&mut self, q: &Vector<N>, qc: &Vector<N>, clamped: &[bool; N]) {

@@ -173,7 +173,8 @@ impl<P: Plant<N>, const N: usize> ClosedLoop<P, N> {
         let x = self.robot.state();
         let q_measured = self.sensor.measure(&x.q);
         let setpoint = self.regulator.config().setpoint;
-        let tau = self.regulator.step(&q_measured)?;
+        let out = self.regulator.step_full(&q_measured)?;
+        let tau = out.tau;
         let tau_applied = self.actuator.apply(&tau);
         let t = self.time();
         self.robot.advance(&tau_applied, self.period())?;
@@ -186,6 +187,8 @@ impl<P: Plant<N>, const N: usize> ClosedLoop<P, N> {
             setpoint,
             tau,
             tau_applied,
+            v: out.v,
+            integral: out.integral,
         })
     }
 

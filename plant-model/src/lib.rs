@@ -26,7 +26,7 @@ pub use actuator::{Actuator, ActuatorConfig};
 pub use arm::{ArmParams, TwoLinkArm};
 pub use closed_loop::{simulate, ClosedLoop, SimResult, SimSettings};
 pub use error::SimError;
-pub use metrics::Metrics;
+pub use metrics::{Metrics, MetricsAccumulator};
 pub use plant::{Coulomb, Plant};
 pub use robot::{PlantState, RobotSim, DEFAULT_SUBSTEP};
 pub use sensor::{Sensor, SensorConfig};

@@ -24,9 +24,59 @@ pub struct Sample<const N: usize> {
     pub tau: Vector<N>,
     /// Torque applied to the robot over `[t_k, t_{k+1})` after the actuator (N m).
     pub tau_applied: Vector<N>,
+    /// The regulator's velocity estimate `v = qc + B q` (rad/s).
+    pub v: Vector<N>,
+    /// The regulator's saturated integral at this sample (rad s).
+    pub integral: Vector<N>,
 }
 
 impl<const N: usize> Sample<N> {
+    /// The CSV columns, each followed by the joint number 1..N: `t` (s), then `q` (rad),
+    /// `tau` (N m), `q_meas` (rad), `dq` (true velocity, rad/s), `tau_applied` (N m),
+    /// `e = q - q_d` (rad), `v` (velocity estimate, rad/s), `integral` (rad s).
+    pub const CSV_COLUMNS: [&'static str; 8] = [
+        "q",
+        "tau",
+        "q_meas",
+        "dq",
+        "tau_applied",
+        "e",
+        "v",
+        "integral",
+    ];
+
+    /// The CSV header line (without the newline).
+    pub fn csv_header() -> String {
+        let mut header = String::from("t");
+        for name in Self::CSV_COLUMNS {
+            for j in 1..=N {
+                header.push_str(&format!(",{name}{j}"));
+            }
+        }
+        header
+    }
+
+    /// Writes this sample as one CSV row (with the newline), values in shortest round-trip
+    /// form.
+    pub fn write_csv_row<W: Write>(&self, w: &mut W) -> io::Result<()> {
+        write!(w, "{}", self.t)?;
+        for v in [
+            self.q,
+            self.tau,
+            self.q_measured,
+            self.dq,
+            self.tau_applied,
+            self.error(),
+            self.v,
+            self.integral,
+        ] {
+            for x in v.iter() {
+                write!(w, ",{x}")?;
+            }
+        }
+        writeln!(w)
+    }
+
     /// Position error `q - q_d` (rad), the paper's `dq` (eq. 11).
     pub fn error(&self) -> Vector<N> {
         self.q - self.setpoint
@@ -49,24 +99,11 @@ impl<const N: usize> Trace<N> {
         }
     }
 
-    /// Writes the trace as CSV: `t,q1..qN,tau1..tauN` (rad, N m), then `q_meas1..N`
-    /// (rad), `dq1..N` (rad/s), `tau_applied1..N` (N m) and `e1..N = q - q_d` (rad).
+    /// Writes the trace as CSV ([`Sample::CSV_COLUMNS`]), one row per sample.
     pub fn write_csv<W: Write>(&self, mut w: W) -> io::Result<()> {
-        let mut header = String::from("t");
-        for name in ["q", "tau", "q_meas", "dq", "tau_applied", "e"] {
-            for j in 1..=N {
-                header.push_str(&format!(",{name}{j}"));
-            }
-        }
-        writeln!(w, "{header}")?;
+        writeln!(w, "{}", Sample::<N>::csv_header())?;
         for s in &self.samples {
-            write!(w, "{}", s.t)?;
-            for v in [s.q, s.tau, s.q_measured, s.dq, s.tau_applied, s.error()] {
-                for x in v.iter() {
-                    write!(w, ",{x}")?;
-                }
-            }
-            writeln!(w)?;
+            s.write_csv_row(&mut w)?;
         }
         w.flush()
     }
