@@ -1,0 +1,282 @@
+//! Values: `fmi2Get`/`fmi2Set` `Real`/`Integer`/`Boolean`/`String`, driven by the model's
+//! variable table.
+
+use super::*;
+
+/// Shared body of the four getters.
+///
+/// # Safety
+/// `vr` and `value` must point to `nvr` elements when `nvr > 0`.
+unsafe fn get_values<M: Model, T>(
+    c: fmi2Component,
+    f: Function,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *mut T,
+    type_name: &'static str,
+    read: impl Fn(&M, M::Key) -> Result<T, String>,
+) -> fmi2Status {
+    unsafe {
+        entry::<M>(c, f, |inst| {
+            let vrs = slice(vr, nvr, f, "vr")?;
+            let out = slice_mut(value, nvr, f, "value")?;
+            for (i, &r) in vrs.iter().enumerate() {
+                let v = inst.lookup(f, r, type_name)?;
+                out[i] = read(&inst.model, v.key).map_err(|e| {
+                    Fail::Refused(format!(
+                        "{}: cannot read '{}' (vr {r}): {e}",
+                        f.c_name(),
+                        v.name
+                    ))
+                })?;
+            }
+            Ok(())
+        })
+    }
+}
+
+/// Shared body of the four setters: checks every value first, applies the batch to a clone of
+/// the model, commits it between steps, and only then replaces the model.
+///
+/// # Safety
+/// `vr` and `value` must point to `nvr` elements when `nvr > 0`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn set_values<M: Model, T: Copy>(
+    c: fmi2Component,
+    f: Function,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *const T,
+    type_name: &'static str,
+    check: impl Fn(T) -> Result<(), String>,
+    write: impl Fn(&mut M, M::Key, T) -> Result<(), String>,
+) -> fmi2Status {
+    unsafe {
+        entry::<M>(c, f, |inst| {
+            let vrs = slice(vr, nvr, f, "vr")?;
+            let vals = slice(value, nvr, f, "value")?;
+            let initialised = inst.state == State::StepComplete;
+            for (&r, &x) in vrs.iter().zip(vals) {
+                let v = inst.lookup(f, r, type_name)?;
+                if let Err(why) = v.settable(initialised) {
+                    return refused(format!(
+                        "{}: variable '{}' (vr {r}) {why}",
+                        f.c_name(),
+                        v.name
+                    ));
+                }
+                if let Err(why) = check(x) {
+                    return refused(format!(
+                        "{}: variable '{}' (vr {r}): {why}",
+                        f.c_name(),
+                        v.name
+                    ));
+                }
+            }
+            let mut m = inst.model.clone();
+            for (&r, &x) in vrs.iter().zip(vals) {
+                let v = &inst.table[r as usize];
+                write(&mut m, v.key, x).map_err(|e| {
+                    Fail::Refused(format!(
+                        "{}: variable '{}' (vr {r}): {e}",
+                        f.c_name(),
+                        v.name
+                    ))
+                })?;
+            }
+            if initialised && nvr > 0 {
+                m.commit(Phase::BetweenSteps)
+                    .map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
+            }
+            inst.model = m;
+            Ok(())
+        })
+    }
+}
+
+fn finite(x: f64) -> Result<(), String> {
+    if x.is_finite() {
+        Ok(())
+    } else {
+        Err(format!("value {x} is not finite"))
+    }
+}
+
+/// `fmi2GetReal`.
+///
+/// # Safety
+/// As [`get_values`].
+pub unsafe fn get_real<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *mut fmi2Real,
+) -> fmi2Status {
+    unsafe {
+        get_values::<M, f64>(c, Function::GetReal, vr, nvr, value, "Real", |m, k| {
+            m.get_real(k)
+        })
+    }
+}
+
+/// `fmi2GetInteger`.
+///
+/// # Safety
+/// As [`get_values`].
+pub unsafe fn get_integer<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *mut fmi2Integer,
+) -> fmi2Status {
+    unsafe {
+        get_values::<M, fmi2Integer>(
+            c,
+            Function::GetInteger,
+            vr,
+            nvr,
+            value,
+            "Integer",
+            |m, k| m.get_integer(k),
+        )
+    }
+}
+
+/// `fmi2GetBoolean`.
+///
+/// # Safety
+/// As [`get_values`].
+pub unsafe fn get_boolean<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *mut fmi2Boolean,
+) -> fmi2Status {
+    unsafe {
+        get_values::<M, fmi2Boolean>(
+            c,
+            Function::GetBoolean,
+            vr,
+            nvr,
+            value,
+            "Boolean",
+            |m, k| {
+                m.get_boolean(k)
+                    .map(|b| if b { fmi2True } else { fmi2False })
+            },
+        )
+    }
+}
+
+/// `fmi2GetString`: these models have no String variables, so any value reference is unknown.
+///
+/// # Safety
+/// As [`get_values`].
+pub unsafe fn get_string<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *mut fmi2String,
+) -> fmi2Status {
+    unsafe {
+        get_values::<M, fmi2String>(c, Function::GetString, vr, nvr, value, "String", |_, _| {
+            Err("no String variables".into())
+        })
+    }
+}
+
+/// `fmi2SetReal`: NaN and infinite values are refused.
+///
+/// # Safety
+/// As [`set_values`].
+pub unsafe fn set_real<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *const fmi2Real,
+) -> fmi2Status {
+    unsafe {
+        set_values::<M, f64>(
+            c,
+            Function::SetReal,
+            vr,
+            nvr,
+            value,
+            "Real",
+            finite,
+            |m, k, x| m.set_real(k, x),
+        )
+    }
+}
+
+/// `fmi2SetInteger`.
+///
+/// # Safety
+/// As [`set_values`].
+pub unsafe fn set_integer<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *const fmi2Integer,
+) -> fmi2Status {
+    unsafe {
+        set_values::<M, fmi2Integer>(
+            c,
+            Function::SetInteger,
+            vr,
+            nvr,
+            value,
+            "Integer",
+            |_| Ok(()),
+            |m, k, x| m.set_integer(k, x),
+        )
+    }
+}
+
+/// `fmi2SetBoolean`.
+///
+/// # Safety
+/// As [`set_values`].
+pub unsafe fn set_boolean<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *const fmi2Boolean,
+) -> fmi2Status {
+    unsafe {
+        set_values::<M, fmi2Boolean>(
+            c,
+            Function::SetBoolean,
+            vr,
+            nvr,
+            value,
+            "Boolean",
+            |_| Ok(()),
+            |m, k, x| m.set_boolean(k, x != 0),
+        )
+    }
+}
+
+/// `fmi2SetString`: no String variables.
+///
+/// # Safety
+/// As [`set_values`].
+pub unsafe fn set_string<M: Model>(
+    c: fmi2Component,
+    vr: *const fmi2ValueReference,
+    nvr: usize,
+    value: *const fmi2String,
+) -> fmi2Status {
+    unsafe {
+        set_values::<M, fmi2String>(
+            c,
+            Function::SetString,
+            vr,
+            nvr,
+            value,
+            "String",
+            |_| Ok(()),
+            |_, _, _| Err("no String variables".into()),
+        )
+    }
+}
