@@ -2,6 +2,7 @@
 use super::*;
 use crate::model::{DefaultExperiment, ModelInfo};
 use crate::variables::{real, Causality, TableBuilder, Variability};
+use ofpid_fmu_test_logger::{ofpid_test_logger, Env};
 use std::os::raw::c_void;
 use std::sync::Mutex;
 
@@ -73,33 +74,14 @@ unsafe extern "C" fn record(
 
 #[test]
 fn a_panic_becomes_fmi2_fatal_and_only_free_is_allowed_after() {
-    type L6 = unsafe extern "C" fn(
-        *mut c_void,
-        fmi2String,
-        fmi2Status,
-        fmi2String,
-        fmi2String,
-        *const c_char,
-    );
+    // The C logger (real variadic signature) formats the message and calls `record`.
+    let mut env = Env { sink: record };
     let cb = fmi2CallbackFunctions {
-        // SAFETY: x86-64 System V passes these pointer arguments alike for variadic calls.
-        logger: Some(unsafe {
-            std::mem::transmute::<
-                L6,
-                unsafe extern "C" fn(
-                    *mut c_void,
-                    fmi2String,
-                    fmi2Status,
-                    fmi2String,
-                    fmi2String,
-                    ...
-                ),
-            >(record)
-        }),
+        logger: Some(ofpid_test_logger),
         allocateMemory: None,
         freeMemory: None,
         stepFinished: None,
-        componentEnvironment: std::ptr::null_mut(),
+        componentEnvironment: &mut env as *mut Env as *mut c_void,
     };
     let guid = CString::new(model_guid::<Panicky>()).unwrap();
     let prev = std::panic::take_hook();

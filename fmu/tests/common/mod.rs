@@ -5,6 +5,7 @@
 
 use libloading::Library;
 use ofpid_fmu::ffi::*;
+use ofpid_fmu_test_logger::{ofpid_test_logger, Env};
 use std::ffi::{c_void, CStr, CString};
 use std::os::raw::{c_char, c_int};
 use std::path::{Path, PathBuf};
@@ -46,13 +47,27 @@ pub struct Msg {
     pub message: String,
 }
 
-/// Messages of one instance (the callback's `componentEnvironment` points here).
-#[derive(Debug, Default)]
-pub struct Log(Mutex<Vec<Msg>>);
+/// Messages of one instance. The callback's `componentEnvironment` points here; it opens
+/// with the [`Env`] of the C logger, which formats each message and calls [`record`].
+#[derive(Debug)]
+#[repr(C)]
+pub struct Log {
+    env: Env,
+    msgs: Mutex<Vec<Msg>>,
+}
+
+impl Default for Log {
+    fn default() -> Self {
+        Log {
+            env: Env { sink: record },
+            msgs: Mutex::default(),
+        }
+    }
+}
 
 impl Log {
     pub fn take(&self) -> Vec<Msg> {
-        std::mem::take(&mut *self.0.lock().unwrap())
+        std::mem::take(&mut *self.msgs.lock().unwrap())
     }
 }
 
@@ -64,55 +79,31 @@ unsafe fn string(p: *const c_char) -> String {
     }
 }
 
-/// The logger. The FMU calls it as `logger(env, name, status, category, "%s", message)`; on
-/// x86-64 System V a variadic call with pointer arguments passes them like a fixed-argument
-/// call, so this fixed-argument function reads the message as its sixth argument.
+/// The sink of the C logger: the FMU called `logger(env, name, status, category, "%s",
+/// message)` and the C side formatted the message.
 unsafe extern "C" fn record(
-    env: fmi2ComponentEnvironment,
-    name: fmi2String,
-    status: fmi2Status,
-    category: fmi2String,
-    format: fmi2String,
-    arg: *const c_char,
+    env: *mut c_void,
+    name: *const c_char,
+    status: c_int,
+    category: *const c_char,
+    format: *const c_char,
+    message: *const c_char,
 ) {
     let log = unsafe { &*(env as *const Log) };
     let fmt = unsafe { string(format) };
     assert_eq!(fmt, "%s", "the FMU must log through a plain %s format");
-    log.0.lock().unwrap().push(Msg {
+    log.msgs.lock().unwrap().push(Msg {
         instance: unsafe { string(name) },
         status,
         category: unsafe { string(category) },
-        message: unsafe { string(arg) },
+        message: unsafe { string(message) },
     });
 }
 
-type Logger6 = unsafe extern "C" fn(
-    fmi2ComponentEnvironment,
-    fmi2String,
-    fmi2Status,
-    fmi2String,
-    fmi2String,
-    *const c_char,
-);
-
-/// The callback structure pointing at [`record`] with `log` as environment.
+/// The callback structure with the variadic C logger and `log` as environment.
 pub fn callbacks(log: &Log) -> fmi2CallbackFunctions {
-    let logger: Logger6 = record;
     fmi2CallbackFunctions {
-        // SAFETY: see `record` (x86-64 System V passes these arguments identically).
-        logger: Some(unsafe {
-            std::mem::transmute::<
-                Logger6,
-                unsafe extern "C" fn(
-                    fmi2ComponentEnvironment,
-                    fmi2String,
-                    fmi2Status,
-                    fmi2String,
-                    fmi2String,
-                    ...
-                ),
-            >(logger)
-        }),
+        logger: Some(ofpid_test_logger),
         allocateMemory: None,
         freeMemory: None,
         stepFinished: None,
