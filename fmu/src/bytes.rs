@@ -61,6 +61,35 @@ impl<'a> Writer<'a> {
     }
 }
 
+/// Why bytes of an FMU state cannot be read.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum BytesError {
+    /// Fewer bytes are left than a value needs.
+    #[error("state truncated: need {need} bytes at offset {at}, have {have}")]
+    Truncated {
+        /// Bytes needed.
+        need: usize,
+        /// Offset of the read.
+        at: usize,
+        /// Bytes left.
+        have: usize,
+    },
+    /// A float is NaN or infinite.
+    #[error("state value {0} is not finite")]
+    NotFinite(String),
+    /// A boolean byte is neither 0 nor 1.
+    #[error("state value {what} is {byte}, not a boolean")]
+    NotBool {
+        /// The value's name.
+        what: String,
+        /// The byte found.
+        byte: u8,
+    },
+    /// Bytes are left after the last value.
+    #[error("state has {0} unexpected trailing bytes")]
+    Trailing(usize),
+}
+
 /// Reads little-endian values; every read names the byte offset on failure.
 #[derive(Debug)]
 pub struct Reader<'a> {
@@ -75,79 +104,79 @@ impl<'a> Reader<'a> {
     }
 
     /// `n` raw bytes.
-    pub fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+    pub fn take(&mut self, n: usize) -> Result<&'a [u8], BytesError> {
         if self.buf.len() - self.at < n {
-            return Err(format!(
-                "state truncated: need {n} bytes at offset {}, have {}",
-                self.at,
-                self.buf.len() - self.at
-            ));
+            return Err(BytesError::Truncated {
+                need: n,
+                at: self.at,
+                have: self.buf.len() - self.at,
+            });
         }
         let s = &self.buf[self.at..self.at + n];
         self.at += n;
         Ok(s)
     }
 
-    fn arr<const K: usize>(&mut self) -> Result<[u8; K], String> {
+    fn arr<const K: usize>(&mut self) -> Result<[u8; K], BytesError> {
         let mut a = [0u8; K];
         a.copy_from_slice(self.take(K)?);
         Ok(a)
     }
 
     /// One byte.
-    pub fn u8(&mut self) -> Result<u8, String> {
+    pub fn u8(&mut self) -> Result<u8, BytesError> {
         Ok(self.take(1)?[0])
     }
     /// A 16-bit value.
-    pub fn u16(&mut self) -> Result<u16, String> {
+    pub fn u16(&mut self) -> Result<u16, BytesError> {
         Ok(u16::from_le_bytes(self.arr()?))
     }
     /// A 32-bit value.
-    pub fn u32(&mut self) -> Result<u32, String> {
+    pub fn u32(&mut self) -> Result<u32, BytesError> {
         Ok(u32::from_le_bytes(self.arr()?))
     }
     /// A 64-bit value.
-    pub fn u64(&mut self) -> Result<u64, String> {
+    pub fn u64(&mut self) -> Result<u64, BytesError> {
         Ok(u64::from_le_bytes(self.arr()?))
     }
     /// A finite float; `what` names it in the error.
-    pub fn f64(&mut self, what: &str) -> Result<f64, String> {
+    pub fn f64(&mut self, what: &str) -> Result<f64, BytesError> {
         let v = f64::from_le_bytes(self.arr()?);
         if v.is_finite() {
             Ok(v)
         } else {
-            Err(format!("state value {what} is not finite"))
+            Err(BytesError::NotFinite(what.to_string()))
         }
     }
     /// `out.len()` finite floats.
-    pub fn f64s(&mut self, what: &str, out: &mut [f64]) -> Result<(), String> {
+    pub fn f64s(&mut self, what: &str, out: &mut [f64]) -> Result<(), BytesError> {
         for (i, x) in out.iter_mut().enumerate() {
             *x = self.f64(&format!("{what}[{}]", i + 1))?;
         }
         Ok(())
     }
     /// A boolean byte (0 or 1).
-    pub fn bool(&mut self, what: &str) -> Result<bool, String> {
+    pub fn bool(&mut self, what: &str) -> Result<bool, BytesError> {
         match self.u8()? {
             0 => Ok(false),
             1 => Ok(true),
-            b => Err(format!("state value {what} is {b}, not a boolean")),
+            byte => Err(BytesError::NotBool {
+                what: what.to_string(),
+                byte,
+            }),
         }
     }
     /// A length-prefixed block written by [`Writer::block`].
-    pub fn block(&mut self) -> Result<&'a [u8], String> {
+    pub fn block(&mut self) -> Result<&'a [u8], BytesError> {
         let n = self.u32()? as usize;
         self.take(n)
     }
     /// Fails unless every byte was read.
-    pub fn finish(&self) -> Result<(), String> {
+    pub fn finish(&self) -> Result<(), BytesError> {
         if self.at == self.buf.len() {
             Ok(())
         } else {
-            Err(format!(
-                "state has {} unexpected trailing bytes",
-                self.buf.len() - self.at
-            ))
+            Err(BytesError::Trailing(self.buf.len() - self.at))
         }
     }
 }
@@ -176,11 +205,11 @@ mod tests {
         assert!(r.bool("b").unwrap());
         assert_eq!(r.block().unwrap(), b"abc");
         r.finish().unwrap();
-        assert!(r.u8().unwrap_err().contains("truncated"));
+        assert!(r.u8().unwrap_err().to_string().contains("truncated"));
         let mut w = Vec::new();
         Writer::new(&mut w).f64(f64::NAN).u8(2);
         let mut r = Reader::new(&w);
-        assert!(r.f64("q[1]").unwrap_err().contains("q[1]"));
-        assert!(r.bool("flag").unwrap_err().contains("flag"));
+        assert!(r.f64("q[1]").unwrap_err().to_string().contains("q[1]"));
+        assert!(r.bool("flag").unwrap_err().to_string().contains("flag"));
     }
 }

@@ -73,7 +73,7 @@ fn index_list(vrs: &[u32]) -> String {
         .join(" ")
 }
 
-fn render<K>(info: &ModelInfo, vars: &[Variable<K>], guid: &str) -> String {
+fn render(info: &ModelInfo, vars: &[Variable], guid: &str) -> String {
     let mut x = String::new();
     let w = &mut x;
     let _ = writeln!(w, r#"<?xml version="1.0" encoding="UTF-8"?>"#);
@@ -176,7 +176,7 @@ fn render<K>(info: &ModelInfo, vars: &[Variable<K>], guid: &str) -> String {
     }
     let _ = writeln!(w, "  </ModelVariables>");
     let _ = writeln!(w, "  <ModelStructure>");
-    let outputs: Vec<&Variable<K>> = vars
+    let outputs: Vec<&Variable> = vars
         .iter()
         .filter(|v| v.causality == Causality::Output)
         .collect();
@@ -221,7 +221,7 @@ fn fnv1a_128(data: &[u8]) -> u128 {
 }
 
 /// The GUID of a model: a hash of its description's content.
-pub fn guid<K>(info: &ModelInfo, vars: &[Variable<K>]) -> String {
+pub fn guid(info: &ModelInfo, vars: &[Variable]) -> String {
     let h = fnv1a_128(render(info, vars, "").as_bytes());
     let s = format!("{h:032x}");
     format!(
@@ -235,7 +235,7 @@ pub fn guid<K>(info: &ModelInfo, vars: &[Variable<K>]) -> String {
 }
 
 /// The complete `modelDescription.xml`, GUID included.
-pub fn model_description<K>(info: &ModelInfo, vars: &[Variable<K>]) -> String {
+pub fn model_description(info: &ModelInfo, vars: &[Variable]) -> String {
     render(info, vars, &guid(info, vars))
 }
 
@@ -274,7 +274,7 @@ mod tests {
         e
     }
 
-    fn unit_of<K>(vars: &[Variable<K>], name: &str) -> &'static str {
+    fn unit_of(vars: &[Variable], name: &str) -> &'static str {
         match vars.iter().find(|v| v.name == name).map(|v| v.kind) {
             Some(Kind::Real { unit: Some(u), .. }) => u,
             other => panic!("{name}: no unit ({other:?})"),

@@ -6,8 +6,9 @@
 //!   `catch_unwind`, with argument checks, logging, FMU states and start values;
 //! - [`state_machine`]: the instance state enum and one row of allowed states per function;
 //! - [`logger`]: the importer's logger callback with declared categories;
-//! - [`variables`] and [`description`]: one variable table per model drives both
-//!   `fmi2Get*`/`fmi2Set*` and the generated `modelDescription.xml` (GUID from its content);
+//! - [`variables`] and [`description`]: one variable table per model, each variable written
+//!   once with its accessor, drives `fmi2Get*`/`fmi2Set*`, start values, the FMU state bytes
+//!   and the generated `modelDescription.xml` (GUID from its content);
 //! - [`export_fmi2!`]: the `#[no_mangle] extern "C"` one-line delegations, invoked once
 //!   per FMU crate (`fmu/controller`, `fmu/arm2`), so each FMU is its own shared library
 //!   `binaries/linux64/<modelIdentifier>.so` that exports only `fmi2*` symbols.
@@ -28,9 +29,9 @@ pub mod model;
 pub mod state_machine;
 pub mod variables;
 
-pub use model::{Model, ModelInfo, Phase};
+pub use model::{Model, ModelError, ModelInfo, Phase};
 
 /// `modelDescription.xml` of model `M`.
 pub fn model_description_of<M: Model>() -> String {
-    description::model_description(&M::info(), &M::variables())
+    description::model_description(&M::info(), &variables::declarations(&M::variables()))
 }

@@ -1,10 +1,11 @@
 //! The contract between the FMI glue ([`crate::glue`]) and one model.
 //!
-//! A model describes itself ([`Model::info`], [`Model::variables`]) and reads, writes and
-//! steps its own values; the glue does everything else: the C ABI, the state machine,
+//! A model describes itself ([`Model::info`]), declares its variables once with their
+//! accessors ([`Model::variables`]) and steps; the glue does everything else: the C ABI, the state machine,
 //! argument checks, logging, start values, FMU state framing and panic containment.
 
-use crate::variables::Variable;
+use crate::bytes::{Reader, Writer};
+use crate::variables::Entry;
 
 /// `<DefaultExperiment>` of the model description.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,19 +40,97 @@ pub enum Phase {
     BetweenSteps,
 }
 
+/// Why a model refuses a value or a computation. The glue turns it into `fmi2Error` (or
+/// `fmi2Discard`) with one log message naming the function and the variable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    /// A parameter value the model refuses, with the FMU's variable name (`kp[1]`, `T`).
+    #[error("parameter {name} = {value}: {reason}")]
+    Parameter {
+        /// Variable name, 1-based joint index included.
+        name: String,
+        /// The refused value.
+        value: f64,
+        /// Why.
+        reason: &'static str,
+    },
+    /// An Integer below its declared `min`.
+    #[error("{name} = {value}: must be >= {min}")]
+    BelowMin {
+        /// Variable name.
+        name: String,
+        /// The refused value.
+        value: i32,
+        /// Smallest legal value.
+        min: i32,
+    },
+    /// A stored value that does not fit the variable's FMI type.
+    #[error("{name} = {value} does not fit an Integer")]
+    OutOfRange {
+        /// Variable name.
+        name: &'static str,
+        /// The stored value.
+        value: u64,
+    },
+    /// A call that needs the run-time objects built by `fmi2ExitInitializationMode`.
+    #[error("{0} is not initialised")]
+    NotInitialised(&'static str),
+    /// A set of an output (the glue refuses it before it reaches the model).
+    #[error("the variable cannot be set")]
+    NotSettable,
+    /// A value of another type than the variable's (the glue checks types first).
+    #[error("the variable is of another type")]
+    WrongType,
+    /// The regulator refused a measurement.
+    #[error(transparent)]
+    Step(#[from] ofpid_core::StepError),
+    /// The simulation refused a setting or a step.
+    #[error(transparent)]
+    Sim(#[from] ofpid_plant::SimError),
+    /// A saved regulator state that does not restore.
+    #[error(transparent)]
+    RegulatorState(#[from] ofpid_core::StateError),
+    /// Bytes of an FMU state that do not read.
+    #[error(transparent)]
+    Bytes(#[from] crate::bytes::BytesError),
+    /// An FMU state of a controller with another joint count.
+    #[error("FMU state is for {found} joints, this controller has {expected}")]
+    Joints {
+        /// Joints of this model.
+        expected: usize,
+        /// Joints in the state.
+        found: usize,
+    },
+}
+
+impl ModelError {
+    /// A parameter error of `ofpid-core` under the FMU's variable name: `rename` maps the
+    /// configuration field to the variable, joints become 1-based.
+    pub fn parameter(e: ofpid_core::ConfigError, rename: fn(&'static str) -> &'static str) -> Self {
+        let field = rename(e.field);
+        ModelError::Parameter {
+            name: match e.joint {
+                Some(j) => format!("{field}[{}]", j + 1),
+                None => field.to_string(),
+            },
+            value: e.value,
+            reason: e.reason,
+        }
+    }
+}
+
 /// A co-simulation model on top of the FMI 2.0 glue.
 ///
-/// All methods return `Err(reason)` instead of panicking; the reason is logged by the glue,
-/// which also undoes a failed batch of sets (it keeps a clone), so a model need not be atomic.
+/// All methods return a [`ModelError`] instead of panicking; the glue logs it and undoes a
+/// failed batch of sets (it keeps a clone), so a model need not be atomic. Values are read
+/// and written only through the variable table ([`Model::variables`]).
 pub trait Model: Clone + 'static {
-    /// The model's handle for a variable, stored in its table.
-    type Key: Copy + core::fmt::Debug + 'static;
-
     /// Name, identifier, description and default experiment.
     fn info() -> ModelInfo;
 
-    /// The variable table; value references are positions in it.
-    fn variables() -> Vec<Variable<Self::Key>>;
+    /// The variable table: each variable once, with its accessor; value references are
+    /// positions in it.
+    fn variables() -> Vec<Entry<Self>>;
 
     /// A fresh instance; the glue then applies every start value of the table.
     fn new() -> Self;
@@ -59,37 +138,18 @@ pub trait Model: Clone + 'static {
     /// `fmi2SetupExperiment`: the simulation starts at `start_time` (s).
     fn setup_experiment(&mut self, start_time: f64);
 
-    /// Reads a Real variable.
-    fn get_real(&self, key: Self::Key) -> Result<f64, String>;
-    /// Writes a Real variable (already checked finite and settable by the glue).
-    fn set_real(&mut self, key: Self::Key, value: f64) -> Result<(), String>;
-    /// Reads an Integer variable.
-    fn get_integer(&self, key: Self::Key) -> Result<i32, String> {
-        Err(format!("{key:?} is not an Integer variable"))
-    }
-    /// Writes an Integer variable.
-    fn set_integer(&mut self, key: Self::Key, _value: i32) -> Result<(), String> {
-        Err(format!("{key:?} is not an Integer variable"))
-    }
-    /// Reads a Boolean variable.
-    fn get_boolean(&self, key: Self::Key) -> Result<bool, String> {
-        Err(format!("{key:?} is not a Boolean variable"))
-    }
-    /// Writes a Boolean variable.
-    fn set_boolean(&mut self, key: Self::Key, _value: bool) -> Result<(), String> {
-        Err(format!("{key:?} is not a Boolean variable"))
-    }
-
     /// Validates and applies what was set (see [`Phase`]); on error the glue restores the
     /// model as it was before the batch.
-    fn commit(&mut self, phase: Phase) -> Result<(), String>;
+    fn commit(&mut self, phase: Phase) -> Result<(), ModelError>;
 
     /// `fmi2DoStep` from `t` over `h` (s); `t` is checked against the previous end by the glue.
-    fn do_step(&mut self, t: f64, h: f64) -> Result<(), String>;
+    fn do_step(&mut self, t: f64, h: f64) -> Result<(), ModelError>;
 
-    /// Appends the model's full state (parameters, inputs, dynamic state) as plain bytes.
-    fn write_state(&self, out: &mut Vec<u8>);
+    /// Appends what an FMU state needs beyond the table's inputs and parameters (which the
+    /// glue saves): the dynamic state, as plain bytes.
+    fn write_internal(&self, w: &mut Writer<'_>);
 
-    /// Rebuilds a model from bytes written by [`Model::write_state`]; refuses bad bytes.
-    fn read_state(bytes: &[u8]) -> Result<Self, String>;
+    /// Reads what [`Model::write_internal`] wrote, into a model whose inputs and parameters
+    /// the glue has already restored; refuses bad bytes.
+    fn read_internal(&mut self, r: &mut Reader<'_>) -> Result<(), ModelError>;
 }

@@ -1,11 +1,26 @@
-//! The variable table: one Rust list per model that drives `fmi2Get*`/`fmi2Set*` and the
-//! generated `modelDescription.xml`.
+//! The variable table: one Rust list per model in which each variable is written once, and
+//! that one declaration drives `fmi2Get*`/`fmi2Set*`, the start values, the generated
+//! `modelDescription.xml` and the bytes of a serialised FMU state.
 //!
-//! A [`Variable`] carries everything the XML needs (name, causality, variability, unit,
-//! start, dependencies) and a model-specific `key` that the model matches on to read or
-//! write the value. Value references are the positions in the table, so a lookup is an index.
-//! Start values in the table are applied to every new instance by the glue, so the XML and
-//! the instance cannot disagree.
+//! A model declares a variable with one [`TableBuilder::push`]: name, description,
+//! causality, variability, type with unit and start ([`Kind`]), and a [`Slot`], the accessor
+//! to its storage in the model:
+//!
+//! ```text
+//! t.push("kp[1]", "Proportional gain Kp of joint 1 (N.m/rad)", Parameter, Tunable,
+//!        real(Some("N.m/rad"), 120.0), field!(m: Ctrl => m.cfg.kp[0]));
+//! ```
+//!
+//! [`field!`](crate::field) makes the getter and the setter of a plain field from one place
+//! expression; [`Slot::new`] takes both for a converted value and [`Slot::output`] only a
+//! getter for a calculated output. Value references are the positions in the table, so a
+//! lookup is an index. The glue applies the start values to every new instance (so the XML
+//! and the instance cannot disagree) and saves every settable variable (inputs and
+//! parameters) into an FMU state in table order; the model adds only what the table does not
+//! hold (its dynamic state).
+
+use crate::bytes::{Reader, Writer};
+use crate::model::ModelError;
 
 /// `causality` attribute.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -66,9 +81,10 @@ impl Kind {
     }
 }
 
-/// One scalar variable of a model.
+/// One scalar variable as written into `modelDescription.xml`: the declaration without
+/// the accessor (see [`Entry`]).
 #[derive(Debug, Clone, PartialEq)]
-pub struct Variable<K> {
+pub struct Variable {
     /// Value reference (= position in the table).
     pub vr: u32,
     /// Structured name, e.g. `q[1]`.
@@ -85,11 +101,9 @@ pub struct Variable<K> {
     pub output_dependencies: Vec<u32>,
     /// For outputs: value references of inputs/parameters it depends on at initialisation.
     pub initial_dependencies: Vec<u32>,
-    /// The model's own handle for this variable.
-    pub key: K,
 }
 
-impl<K> Variable<K> {
+impl Variable {
     /// Whether the master may set this variable in the given phase.
     pub fn settable(&self, initialised: bool) -> Result<(), &'static str> {
         match (self.causality, self.variability, initialised) {
@@ -97,6 +111,18 @@ impl<K> Variable<K> {
             (Causality::Parameter, Variability::Fixed, true) => {
                 Err("is a fixed parameter and can only be set before fmi2ExitInitializationMode")
             }
+            _ => Ok(()),
+        }
+    }
+
+    /// Refuses an Integer below the declared `min`.
+    pub fn check_integer(&self, v: i32) -> Result<(), ModelError> {
+        match self.kind {
+            Kind::Integer { min: Some(min), .. } if v < min => Err(ModelError::BelowMin {
+                name: self.name.clone(),
+                value: v,
+                min,
+            }),
             _ => Ok(()),
         }
     }
@@ -110,20 +136,268 @@ impl<K> Variable<K> {
     }
 }
 
-/// Builds a table with value references assigned in order.
-#[derive(Debug)]
-pub struct TableBuilder<K> {
-    vars: Vec<Variable<K>>,
+type Getter<M, T> = Box<dyn Fn(&M) -> Result<T, ModelError>>;
+type Setter<M, T> = Box<dyn Fn(&mut M, T) -> Result<(), ModelError>>;
+
+/// The accessor of one variable of type `T` in model `M`: a getter and, for inputs and
+/// parameters, a setter.
+pub struct Slot<M, T> {
+    get: Getter<M, T>,
+    set: Option<Setter<M, T>>,
 }
 
-impl<K> Default for TableBuilder<K> {
+impl<M, T> std::fmt::Debug for Slot<M, T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Slot")
+            .field("settable", &self.set.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<M: 'static, T: Copy + 'static> Slot<M, T> {
+    /// A getter and a setter (for values stored converted, or checked on set).
+    pub fn new(
+        get: impl Fn(&M) -> Result<T, ModelError> + 'static,
+        set: impl Fn(&mut M, T) -> Result<(), ModelError> + 'static,
+    ) -> Self {
+        Self {
+            get: Box::new(get),
+            set: Some(Box::new(set)),
+        }
+    }
+
+    /// A calculated output: only a getter.
+    pub fn output(get: impl Fn(&M) -> Result<T, ModelError> + 'static) -> Self {
+        Self {
+            get: Box::new(get),
+            set: None,
+        }
+    }
+
+    /// A plain field, from a shared and a mutable path to it (see [`field!`](crate::field)).
+    pub fn field(
+        read: impl for<'a> Fn(&'a M) -> &'a T + 'static,
+        write: impl for<'a> Fn(&'a mut M) -> &'a mut T + 'static,
+    ) -> Self {
+        Self::new(
+            move |m| Ok(*read(m)),
+            move |m, v| {
+                *write(m) = v;
+                Ok(())
+            },
+        )
+    }
+
+    /// Runs `after` on the model after every successful set (e.g. "parameters changed").
+    pub fn and_then(self, after: fn(&mut M)) -> Self {
+        let Self { get, set } = self;
+        Self {
+            get,
+            set: set.map(|s| -> Setter<M, T> {
+                Box::new(move |m, v| {
+                    s(m, v)?;
+                    after(m);
+                    Ok(())
+                })
+            }),
+        }
+    }
+
+    /// Reads the value.
+    pub fn get(&self, m: &M) -> Result<T, ModelError> {
+        (self.get)(m)
+    }
+
+    /// Writes the value; an output has no setter.
+    pub fn set(&self, m: &mut M, v: T) -> Result<(), ModelError> {
+        match &self.set {
+            Some(set) => set(m, v),
+            None => Err(ModelError::NotSettable),
+        }
+    }
+}
+
+/// Getter and setter of a plain field of the model, from one place expression:
+/// `field!(m: MyModel => m.params.theta1)` or `field!(m: Self => m.q[j])` (indices are
+/// captured by value).
+#[macro_export]
+macro_rules! field {
+    ($m:ident: $ty:ty => $place:expr) => {
+        $crate::variables::Slot::field(move |$m: &$ty| &$place, move |$m: &mut $ty| &mut $place)
+    };
+}
+
+/// The typed accessor of a variable; its type always matches the declared [`Kind`].
+#[derive(Debug)]
+pub enum Access<M> {
+    /// A `Real`.
+    Real(Slot<M, f64>),
+    /// An `Integer`.
+    Integer(Slot<M, i32>),
+    /// A `Boolean`.
+    Boolean(Slot<M, bool>),
+}
+
+impl<M> From<Slot<M, f64>> for Access<M> {
+    fn from(s: Slot<M, f64>) -> Self {
+        Access::Real(s)
+    }
+}
+impl<M> From<Slot<M, i32>> for Access<M> {
+    fn from(s: Slot<M, i32>) -> Self {
+        Access::Integer(s)
+    }
+}
+impl<M> From<Slot<M, bool>> for Access<M> {
+    fn from(s: Slot<M, bool>) -> Self {
+        Access::Boolean(s)
+    }
+}
+
+impl<M> Access<M> {
+    fn type_name(&self) -> &'static str {
+        match self {
+            Access::Real(_) => "Real",
+            Access::Integer(_) => "Integer",
+            Access::Boolean(_) => "Boolean",
+        }
+    }
+
+    fn settable(&self) -> bool {
+        match self {
+            Access::Real(s) => s.set.is_some(),
+            Access::Integer(s) => s.set.is_some(),
+            Access::Boolean(s) => s.set.is_some(),
+        }
+    }
+}
+
+/// The Rust types of the FMI scalar types a [`Slot`] can hold.
+pub trait Scalar: Copy + 'static {
+    /// The slot of this type in `access`, if it has this type.
+    fn slot<M>(access: &Access<M>) -> Option<&Slot<M, Self>>;
+}
+
+impl Scalar for f64 {
+    fn slot<M>(access: &Access<M>) -> Option<&Slot<M, f64>> {
+        match access {
+            Access::Real(s) => Some(s),
+            _ => None,
+        }
+    }
+}
+impl Scalar for i32 {
+    fn slot<M>(access: &Access<M>) -> Option<&Slot<M, i32>> {
+        match access {
+            Access::Integer(s) => Some(s),
+            _ => None,
+        }
+    }
+}
+impl Scalar for bool {
+    fn slot<M>(access: &Access<M>) -> Option<&Slot<M, bool>> {
+        match access {
+            Access::Boolean(s) => Some(s),
+            _ => None,
+        }
+    }
+}
+
+/// One row of a model's table: the declaration and the accessor.
+#[derive(Debug)]
+pub struct Entry<M> {
+    /// What the XML says about the variable.
+    pub var: Variable,
+    /// Where its value lives in the model.
+    pub access: Access<M>,
+}
+
+impl<M> std::ops::Deref for Entry<M> {
+    type Target = Variable;
+    fn deref(&self) -> &Variable {
+        &self.var
+    }
+}
+
+impl<M: 'static> Entry<M> {
+    /// Reads the value as `T` (the variable's own type).
+    pub fn get<T: Scalar>(&self, m: &M) -> Result<T, ModelError> {
+        T::slot(&self.access).ok_or(ModelError::WrongType)?.get(m)
+    }
+
+    /// Writes the value as `T` (the variable's own type).
+    pub fn set<T: Scalar>(&self, m: &mut M, v: T) -> Result<(), ModelError> {
+        T::slot(&self.access)
+            .ok_or(ModelError::WrongType)?
+            .set(m, v)
+    }
+
+    /// Applies the start value, if the variable has one.
+    pub fn apply_start(&self, m: &mut M) -> Result<(), ModelError> {
+        match (&self.access, self.var.kind) {
+            (Access::Real(s), Kind::Real { start: Some(v), .. }) => s.set(m, v),
+            (Access::Integer(s), Kind::Integer { start: Some(v), .. }) => s.set(m, v),
+            (Access::Boolean(s), Kind::Boolean { start: Some(v) }) => s.set(m, v),
+            _ => Ok(()),
+        }
+    }
+
+    /// Appends the value of a settable variable (input or parameter) to an FMU state;
+    /// outputs are calculated and not saved.
+    pub fn save(&self, m: &M, w: &mut Writer<'_>) -> Result<(), ModelError> {
+        match &self.access {
+            _ if !self.access.settable() => {}
+            Access::Real(s) => {
+                w.f64(s.get(m)?);
+            }
+            Access::Integer(s) => {
+                w.u32(s.get(m)? as u32);
+            }
+            Access::Boolean(s) => {
+                w.bool(s.get(m)?);
+            }
+        }
+        Ok(())
+    }
+
+    /// Reads back what [`Entry::save`] wrote, through the setter (so its checks apply).
+    pub fn load(&self, m: &mut M, r: &mut Reader<'_>) -> Result<(), ModelError> {
+        match &self.access {
+            _ if !self.access.settable() => Ok(()),
+            Access::Real(s) => s.set(m, r.f64(&self.var.name)?),
+            Access::Integer(s) => {
+                let v = r.u32()? as i32;
+                self.var.check_integer(v)?;
+                s.set(m, v)
+            }
+            Access::Boolean(s) => s.set(m, r.bool(&self.var.name)?),
+        }
+    }
+}
+
+/// The declarations of a table, for `modelDescription.xml`.
+pub fn declarations<M>(table: &[Entry<M>]) -> Vec<Variable> {
+    table.iter().map(|e| e.var.clone()).collect()
+}
+
+/// Builds a table with value references assigned in order.
+#[derive(Debug)]
+pub struct TableBuilder<M> {
+    vars: Vec<Entry<M>>,
+}
+
+impl<M> Default for TableBuilder<M> {
     fn default() -> Self {
         Self { vars: Vec::new() }
     }
 }
 
-impl<K> TableBuilder<K> {
-    /// Adds a variable and returns its value reference.
+impl<M> TableBuilder<M> {
+    /// Declares a variable and returns its value reference.
+    ///
+    /// # Panics
+    /// If the accessor's type is not the declared [`Kind`]'s, or an output has a setter, or
+    /// an input or parameter has none (a bug in the model's table, caught by its tests).
     pub fn push(
         &mut self,
         name: impl Into<String>,
@@ -131,19 +405,29 @@ impl<K> TableBuilder<K> {
         causality: Causality,
         variability: Variability,
         kind: Kind,
-        key: K,
+        access: impl Into<Access<M>>,
     ) -> u32 {
         let vr = self.vars.len() as u32;
-        self.vars.push(Variable {
-            vr,
-            name: name.into(),
-            description: description.into(),
-            causality,
-            variability,
-            kind,
-            output_dependencies: Vec::new(),
-            initial_dependencies: Vec::new(),
-            key,
+        let name = name.into();
+        let access = access.into();
+        assert_eq!(access.type_name(), kind.type_name(), "variable {name}");
+        assert_eq!(
+            access.settable(),
+            causality != Causality::Output,
+            "variable {name}: only inputs and parameters have a setter"
+        );
+        self.vars.push(Entry {
+            var: Variable {
+                vr,
+                name,
+                description: description.into(),
+                causality,
+                variability,
+                kind,
+                output_dependencies: Vec::new(),
+                initial_dependencies: Vec::new(),
+            },
+            access,
         });
         vr
     }
@@ -151,7 +435,7 @@ impl<K> TableBuilder<K> {
     /// Declares that output `output` depends directly on `inputs` (and at initialisation on
     /// `inputs` plus `parameters`).
     pub fn depends(&mut self, output: u32, inputs: &[u32], parameters: &[u32]) {
-        let v = &mut self.vars[output as usize];
+        let v = &mut self.vars[output as usize].var;
         v.output_dependencies = inputs.to_vec();
         let mut init: Vec<u32> = inputs.iter().chain(parameters).copied().collect();
         init.sort_unstable();
@@ -160,7 +444,7 @@ impl<K> TableBuilder<K> {
     }
 
     /// The finished table.
-    pub fn build(self) -> Vec<Variable<K>> {
+    pub fn build(self) -> Vec<Entry<M>> {
         self.vars
     }
 }

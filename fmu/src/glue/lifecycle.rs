@@ -16,7 +16,7 @@ pub fn get_version() -> *const c_char {
 
 /// The GUID this build of model `M` answers to.
 pub fn model_guid<M: Model>() -> String {
-    description::guid(&M::info(), &M::variables())
+    description::guid(&M::info(), &declarations(&M::variables()))
 }
 
 /// `fmi2Instantiate`. Returns null (after logging the reason, if there is a logger) for a
@@ -69,7 +69,7 @@ pub unsafe fn instantiate<M: Model>(
         }
         let info = M::info();
         let table = M::variables();
-        let guid = description::guid(&info, &table);
+        let guid = description::guid(&info, &declarations(&table));
         // SAFETY: per the contract.
         match unsafe { c_str(fmu_guid) } {
             None => return fail(format!("fmuGUID is null or not UTF-8; expected '{guid}'")),

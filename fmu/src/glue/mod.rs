@@ -15,15 +15,17 @@
 //! replaces it only when the whole batch succeeded. Nothing here is global: each instance owns
 //! its model, logger and saved states, so any number of instances can live in one process.
 //!
-//! FMU states are the serialised bytes themselves (see [`Instance::encode_state`]):
-//! `"OFPIDFMU" | version u16 | GUID | machine state u8 | time f64 | start time f64 | model block`.
+//! FMU states are the serialised bytes themselves (see [`state`]): `"OFPIDFMU" | version u16 |
+//! GUID | machine state u8 | time f64 | start time f64 | model block`, where the model block
+//! is every input and parameter of the variable table in value-reference order (Real f64,
+//! Integer i32, Boolean u8), then the model's internal state ([`Model::write_internal`]).
 use crate::bytes::{Reader, Writer};
 use crate::description;
 use crate::ffi::*;
 use crate::logger::{Category, Logger};
 use crate::model::{Model, Phase};
 use crate::state_machine::{Function, State};
-use crate::variables::{Kind, Variable};
+use crate::variables::{declarations, Entry};
 use state::SavedState;
 use std::ffi::{CStr, CString};
 use std::os::raw::c_char;
@@ -32,17 +34,18 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 const COOKIE: u64 = 0x4f46_5049_445f_464d; // "OFPID_FM"
 const STATE_MAGIC: &[u8; 8] = b"OFPIDFMU";
 /// Version tag of the serialised FMU state format.
-pub const STATE_FORMAT_VERSION: u16 = 1;
+pub const STATE_FORMAT_VERSION: u16 = 2;
 
-/// Why a call did not succeed.
-#[derive(Debug)]
+/// Why a call did not succeed, in increasing order of severity (`Ord` follows it, as the
+/// FMI status codes do).
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Fail {
+    /// Not carried out, nothing wrong: `fmi2Discard`, logged in `logStatusWarning`.
+    Discard(String),
     /// Refused (bad argument or phase): nothing changed, `fmi2Error`.
     Refused(String),
     /// The computation failed: the instance goes to [`State::Error`], `fmi2Error`.
     Failed(String),
-    /// Not carried out, nothing wrong: `fmi2Discard`, logged in `logStatusWarning`.
-    Discard(String),
 }
 
 type Outcome = Result<(), Fail>;
@@ -59,7 +62,7 @@ pub struct Instance<M: Model> {
     state: State,
     time: f64,
     start_time: f64,
-    table: Vec<Variable<M::Key>>,
+    table: Vec<Entry<M>>,
     model: M,
     saved: Vec<*mut SavedState>,
 }
@@ -79,16 +82,11 @@ fn time_tolerance(t: f64) -> f64 {
 }
 
 impl<M: Model> Instance<M> {
-    fn fresh_model(table: &[Variable<M::Key>]) -> Result<M, String> {
+    fn fresh_model(table: &[Entry<M>]) -> Result<M, String> {
         let mut m = M::new();
         for v in table {
-            let r = match v.kind {
-                Kind::Real { start: Some(s), .. } => m.set_real(v.key, s),
-                Kind::Integer { start: Some(s), .. } => m.set_integer(v.key, s),
-                Kind::Boolean { start: Some(s) } => m.set_boolean(v.key, s),
-                _ => Ok(()),
-            };
-            r.map_err(|e| format!("start value of '{}' refused: {e}", v.name))?;
+            v.apply_start(&mut m)
+                .map_err(|e| format!("start value of '{}' refused: {e}", v.name))?;
         }
         Ok(m)
     }
@@ -97,12 +95,7 @@ impl<M: Model> Instance<M> {
         self.logger.log(fmi2Error, Category::StatusError, msg);
     }
 
-    fn lookup(
-        &self,
-        f: Function,
-        vr: fmi2ValueReference,
-        want: &str,
-    ) -> Result<&Variable<M::Key>, Fail> {
+    fn lookup(&self, f: Function, vr: fmi2ValueReference, want: &str) -> Result<&Entry<M>, Fail> {
         let Some(v) = self.table.get(vr as usize) else {
             return refused(format!("{}: unknown value reference {vr}", f.c_name()));
         };

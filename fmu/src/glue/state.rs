@@ -2,6 +2,8 @@
 //! `fmi2SerializeFMUstate`, `fmi2DeSerializeFMUstate`, and the byte format of a state.
 
 use super::*;
+use crate::bytes::BytesError;
+use crate::model::ModelError;
 
 pub(super) struct SavedState {
     cookie: u64,
@@ -10,9 +12,13 @@ pub(super) struct SavedState {
 
 impl<M: Model> Instance<M> {
     /// Serialises the full instance state (see the module docs).
-    fn encode_state(&self) -> Vec<u8> {
+    fn encode_state(&self) -> Result<Vec<u8>, ModelError> {
         let mut model = Vec::new();
-        self.model.write_state(&mut model);
+        let mut w = Writer::new(&mut model);
+        for v in &self.table {
+            v.save(&self.model, &mut w)?;
+        }
+        self.model.write_internal(&mut w);
         let mut out = Vec::with_capacity(model.len() + 64);
         out.extend_from_slice(STATE_MAGIC);
         Writer::new(&mut out)
@@ -22,20 +28,21 @@ impl<M: Model> Instance<M> {
             .f64(self.time)
             .f64(self.start_time)
             .block(&model);
-        out
+        Ok(out)
     }
 
     /// Checks and decodes bytes of [`Self::encode_state`] without changing anything.
     fn decode_state(&self, bytes: &[u8]) -> Result<(State, f64, f64, M), String> {
+        let s = |e: BytesError| e.to_string();
         let mut r = Reader::new(bytes);
         if r.take(8).ok() != Some(&STATE_MAGIC[..]) {
             return Err("not an ofpid FMU state (bad magic)".into());
         }
-        let version = r.u16()?;
+        let version = r.u16().map_err(s)?;
         if version != STATE_FORMAT_VERSION {
             return Err(format!("unsupported FMU state format version {version} (this FMU reads {STATE_FORMAT_VERSION})"));
         }
-        let guid = r.block()?;
+        let guid = r.block().map_err(s)?;
         if guid != self.guid.as_bytes() {
             return Err(format!(
                 "FMU state belongs to another model: GUID '{}', this FMU is '{}'",
@@ -43,15 +50,30 @@ impl<M: Model> Instance<M> {
                 self.guid
             ));
         }
-        let state = State::from_u8(r.u8()?).ok_or("bad machine state byte in FMU state")?;
+        let state =
+            State::from_u8(r.u8().map_err(s)?).ok_or("bad machine state byte in FMU state")?;
         if state == State::Fatal {
             return Err("FMU state was saved in the fatal state".into());
         }
-        let time = r.f64("time")?;
-        let start = r.f64("start time")?;
-        let model = M::read_state(r.block()?)?;
-        r.finish()?;
+        let time = r.f64("time").map_err(s)?;
+        let start = r.f64("start time").map_err(s)?;
+        let model = self.decode_model(r.block().map_err(s)?);
+        r.finish().map_err(s)?;
+        let model = model.map_err(|e| e.to_string())?;
         Ok((state, time, start, model))
+    }
+
+    /// The model block: the table's inputs and parameters in order (through their setters),
+    /// then the model's internal state.
+    fn decode_model(&self, bytes: &[u8]) -> Result<M, ModelError> {
+        let mut r = Reader::new(bytes);
+        let mut m = M::new();
+        for v in &self.table {
+            v.load(&mut m, &mut r)?;
+        }
+        m.read_internal(&mut r)?;
+        r.finish()?;
+        Ok(m)
     }
 
     fn tracked(&self, s: fmi2FMUstate) -> Result<*mut SavedState, Fail> {
@@ -80,7 +102,9 @@ pub unsafe fn get_fmu_state<M: Model>(c: fmi2Component, state: *mut fmi2FMUstate
                     f.c_name()
                 ));
             }
-            let bytes = inst.encode_state();
+            let bytes = inst
+                .encode_state()
+                .map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
             let existing = *state as *mut SavedState;
             if !existing.is_null() && inst.saved.contains(&existing) {
                 (*existing).bytes = bytes;

@@ -1,6 +1,6 @@
 //! The glue with a model that panics: the panic is caught at the C boundary.
 use super::*;
-use crate::model::{DefaultExperiment, ModelInfo};
+use crate::model::{DefaultExperiment, ModelError, ModelInfo};
 use crate::variables::{real, Causality, TableBuilder, Variability};
 use ofpid_fmu_test_logger::{ofpid_test_logger, Env};
 use std::os::raw::c_void;
@@ -10,7 +10,6 @@ use std::sync::Mutex;
 struct Panicky(f64);
 
 impl Model for Panicky {
-    type Key = ();
     fn info() -> ModelInfo {
         ModelInfo {
             model_name: "Panicky".into(),
@@ -23,7 +22,7 @@ impl Model for Panicky {
             },
         }
     }
-    fn variables() -> Vec<Variable<()>> {
+    fn variables() -> Vec<Entry<Self>> {
         let mut t = TableBuilder::default();
         t.push(
             "x",
@@ -31,7 +30,7 @@ impl Model for Panicky {
             Causality::Input,
             Variability::Continuous,
             real(None, 0.0),
-            (),
+            crate::field!(m: Self => m.0),
         );
         t.build()
     }
@@ -39,22 +38,15 @@ impl Model for Panicky {
         Panicky(0.0)
     }
     fn setup_experiment(&mut self, _: f64) {}
-    fn get_real(&self, _: ()) -> Result<f64, String> {
-        Ok(self.0)
-    }
-    fn set_real(&mut self, _: (), v: f64) -> Result<(), String> {
-        self.0 = v;
+    fn commit(&mut self, _: Phase) -> Result<(), ModelError> {
         Ok(())
     }
-    fn commit(&mut self, _: Phase) -> Result<(), String> {
-        Ok(())
-    }
-    fn do_step(&mut self, _: f64, _: f64) -> Result<(), String> {
+    fn do_step(&mut self, _: f64, _: f64) -> Result<(), ModelError> {
         panic!("model bug at x = {}", self.0)
     }
-    fn write_state(&self, _: &mut Vec<u8>) {}
-    fn read_state(_: &[u8]) -> Result<Self, String> {
-        Ok(Panicky(0.0))
+    fn write_internal(&self, _: &mut Writer<'_>) {}
+    fn read_internal(&mut self, _: &mut Reader<'_>) -> Result<(), ModelError> {
+        Ok(())
     }
 }
 

@@ -2,6 +2,8 @@
 //! variable table.
 
 use super::*;
+use crate::model::ModelError;
+use crate::variables::Variable;
 
 /// Shared body of the four getters.
 ///
@@ -14,7 +16,7 @@ unsafe fn get_values<M: Model, T>(
     nvr: usize,
     value: *mut T,
     type_name: &'static str,
-    read: impl Fn(&M, M::Key) -> Result<T, String>,
+    read: impl Fn(&Entry<M>, &M) -> Result<T, ModelError>,
 ) -> fmi2Status {
     unsafe {
         entry::<M>(c, f, |inst| {
@@ -22,7 +24,7 @@ unsafe fn get_values<M: Model, T>(
             let out = slice_mut(value, nvr, f, "value")?;
             for (i, &r) in vrs.iter().enumerate() {
                 let v = inst.lookup(f, r, type_name)?;
-                out[i] = read(&inst.model, v.key).map_err(|e| {
+                out[i] = read(v, &inst.model).map_err(|e| {
                     Fail::Refused(format!(
                         "{}: cannot read '{}' (vr {r}): {e}",
                         f.c_name(),
@@ -48,8 +50,8 @@ unsafe fn set_values<M: Model, T: Copy>(
     nvr: usize,
     value: *const T,
     type_name: &'static str,
-    check: impl Fn(T) -> Result<(), String>,
-    write: impl Fn(&mut M, M::Key, T) -> Result<(), String>,
+    check: impl Fn(&Variable, T) -> Result<(), String>,
+    write: impl Fn(&Entry<M>, &mut M, T) -> Result<(), ModelError>,
 ) -> fmi2Status {
     unsafe {
         entry::<M>(c, f, |inst| {
@@ -65,7 +67,7 @@ unsafe fn set_values<M: Model, T: Copy>(
                         v.name
                     ));
                 }
-                if let Err(why) = check(x) {
+                if let Err(why) = check(v, x) {
                     return refused(format!(
                         "{}: variable '{}' (vr {r}): {why}",
                         f.c_name(),
@@ -76,7 +78,7 @@ unsafe fn set_values<M: Model, T: Copy>(
             let mut m = inst.model.clone();
             for (&r, &x) in vrs.iter().zip(vals) {
                 let v = &inst.table[r as usize];
-                write(&mut m, v.key, x).map_err(|e| {
+                write(v, &mut m, x).map_err(|e| {
                     Fail::Refused(format!(
                         "{}: variable '{}' (vr {r}): {e}",
                         f.c_name(),
@@ -94,7 +96,7 @@ unsafe fn set_values<M: Model, T: Copy>(
     }
 }
 
-fn finite(x: f64) -> Result<(), String> {
+fn finite(_: &Variable, x: f64) -> Result<(), String> {
     if x.is_finite() {
         Ok(())
     } else {
@@ -113,8 +115,8 @@ pub unsafe fn get_real<M: Model>(
     value: *mut fmi2Real,
 ) -> fmi2Status {
     unsafe {
-        get_values::<M, f64>(c, Function::GetReal, vr, nvr, value, "Real", |m, k| {
-            m.get_real(k)
+        get_values::<M, f64>(c, Function::GetReal, vr, nvr, value, "Real", |e, m| {
+            e.get(m)
         })
     }
 }
@@ -137,7 +139,7 @@ pub unsafe fn get_integer<M: Model>(
             nvr,
             value,
             "Integer",
-            |m, k| m.get_integer(k),
+            |e, m| e.get(m),
         )
     }
 }
@@ -160,10 +162,7 @@ pub unsafe fn get_boolean<M: Model>(
             nvr,
             value,
             "Boolean",
-            |m, k| {
-                m.get_boolean(k)
-                    .map(|b| if b { fmi2True } else { fmi2False })
-            },
+            |e, m| e.get(m).map(|b| if b { fmi2True } else { fmi2False }),
         )
     }
 }
@@ -180,7 +179,7 @@ pub unsafe fn get_string<M: Model>(
 ) -> fmi2Status {
     unsafe {
         get_values::<M, fmi2String>(c, Function::GetString, vr, nvr, value, "String", |_, _| {
-            Err("no String variables".into())
+            Err(ModelError::WrongType)
         })
     }
 }
@@ -204,7 +203,7 @@ pub unsafe fn set_real<M: Model>(
             value,
             "Real",
             finite,
-            |m, k, x| m.set_real(k, x),
+            |e, m, x| e.set(m, x),
         )
     }
 }
@@ -227,8 +226,8 @@ pub unsafe fn set_integer<M: Model>(
             nvr,
             value,
             "Integer",
-            |_| Ok(()),
-            |m, k, x| m.set_integer(k, x),
+            |v, x| v.check_integer(x).map_err(|e| e.to_string()),
+            |e, m, x| e.set(m, x),
         )
     }
 }
@@ -251,8 +250,8 @@ pub unsafe fn set_boolean<M: Model>(
             nvr,
             value,
             "Boolean",
-            |_| Ok(()),
-            |m, k, x| m.set_boolean(k, x != 0),
+            |_, _| Ok(()),
+            |e, m, x| e.set(m, x != 0),
         )
     }
 }
@@ -275,8 +274,8 @@ pub unsafe fn set_string<M: Model>(
             nvr,
             value,
             "String",
-            |_| Ok(()),
-            |_, _, _| Err("no String variables".into()),
+            |_, _| Ok(()),
+            |_, _, _| Err(ModelError::WrongType),
         )
     }
 }
