@@ -1,8 +1,9 @@
 //! The contract between the FMI glue ([`crate::glue`]) and one model.
 //!
 //! A model describes itself ([`Model::info`]), declares its variables once with their
-//! accessors ([`Model::variables`]) and steps; the glue does everything else: the C ABI, the state machine,
-//! argument checks, logging, start values, FMU state framing and panic containment.
+//! accessors ([`Model::variables`]) and steps; the glue does everything else: the C ABI, the
+//! state machine, argument checks, logging, start values, FMU state framing and panic
+//! containment. A model's errors are a [`ModelError`], never a string.
 
 use crate::bytes::{Reader, Writer};
 use crate::variables::Entry;

@@ -461,3 +461,76 @@ pub fn real(unit: Option<&'static str>, start: f64) -> Kind {
 pub fn real_out(unit: Option<&'static str>) -> Kind {
     Kind::Real { unit, start: None }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arm::OfpidArm2;
+    use crate::controller::OfpidController;
+    use crate::model::Model;
+
+    /// Every input and parameter, set to a value other than its start, reads back after a
+    /// save/load through the table; outputs are not saved.
+    fn round_trip<M: Model>() {
+        let table = M::variables();
+        let mut m = M::new();
+        for v in &table {
+            v.apply_start(&mut m).unwrap();
+        }
+        for (i, v) in table.iter().enumerate() {
+            if v.causality == Causality::Output {
+                continue;
+            }
+            match v.kind {
+                Kind::Real { start, .. } => v.set(&mut m, start.unwrap() + 0.5 + i as f64).unwrap(),
+                Kind::Integer { start, .. } => v.set(&mut m, start.unwrap() + 3).unwrap(),
+                Kind::Boolean { start } => v.set(&mut m, !start.unwrap()).unwrap(),
+            }
+        }
+        let mut bytes = Vec::new();
+        let mut w = Writer::new(&mut bytes);
+        for v in &table {
+            v.save(&m, &mut w).unwrap();
+        }
+        let mut back = M::new();
+        let mut r = Reader::new(&bytes);
+        for v in &table {
+            v.load(&mut back, &mut r).unwrap();
+        }
+        r.finish().unwrap();
+        for v in table.iter().filter(|v| v.causality != Causality::Output) {
+            match v.kind {
+                Kind::Real { .. } => {
+                    assert_eq!(v.get::<f64>(&back), v.get::<f64>(&m), "{}", v.name)
+                }
+                Kind::Integer { .. } => {
+                    assert_eq!(v.get::<i32>(&back), v.get::<i32>(&m), "{}", v.name)
+                }
+                Kind::Boolean { .. } => {
+                    assert_eq!(v.get::<bool>(&back), v.get::<bool>(&m), "{}", v.name)
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn settable_variables_round_trip_through_the_state_bytes() {
+        round_trip::<OfpidController<2>>();
+        round_trip::<OfpidController<3>>();
+        round_trip::<OfpidArm2>();
+    }
+
+    #[test]
+    fn an_integer_below_min_is_refused_on_load_too() {
+        let table = OfpidArm2::variables();
+        let seed = table.iter().find(|v| v.name == "seed").unwrap();
+        assert_eq!(
+            seed.check_integer(-4).unwrap_err().to_string(),
+            "seed = -4: must be >= 0"
+        );
+        let mut bytes = Vec::new();
+        Writer::new(&mut bytes).u32(-4i32 as u32);
+        let mut m = OfpidArm2::new();
+        assert!(seed.load(&mut m, &mut Reader::new(&bytes)).is_err());
+    }
+}

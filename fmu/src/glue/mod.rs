@@ -15,7 +15,7 @@
 //! replaces it only when the whole batch succeeded. Nothing here is global: each instance owns
 //! its model, logger and saved states, so any number of instances can live in one process.
 //!
-//! FMU states are the serialised bytes themselves (see [`state`]): `"OFPIDFMU" | version u16 |
+//! FMU states are the serialised bytes themselves (see `state.rs`): `"OFPIDFMU" | version u16 |
 //! GUID | machine state u8 | time f64 | start time f64 | model block`, where the model block
 //! is every input and parameter of the variable table in value-reference order (Real f64,
 //! Integer i32, Boolean u8), then the model's internal state ([`Model::write_internal`]).
