@@ -3,6 +3,7 @@
 
 mod drive;
 mod gains;
+mod output;
 mod plot;
 mod preset;
 mod simulate;
@@ -35,7 +36,7 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let ok = |r: anyhow::Result<()>| r.map(|()| std::process::ExitCode::SUCCESS);
     let result = match Cli::parse().command {
-        Command::Simulate(args) => ok(simulate::run(&args)),
+        Command::Simulate(args) => simulate::run(&args),
         Command::Preset(args) => ok(preset::run(&args)),
         Command::Gains(args) => gains::run(&args),
         Command::Drive(args) => ok(drive::run(&args)),

@@ -65,6 +65,7 @@ impl Setup {
             .validate()
             .map_err(SimError::config("simulation"))?;
         let period = config.controller.sample_period;
+        check_timing(&config.simulation, period)?;
         let (sensor, actuator, can) = match &config.can {
             None => (config.sensor, config.actuator, None),
             Some(can) => {
@@ -145,6 +146,13 @@ impl Setup {
     /// Duration, initial state and substep.
     pub fn simulation(&self) -> &SimSettings<JOINTS> {
         &self.config.simulation
+    }
+
+    /// Samples of a run of `duration` (s, default the configured one): t = 0, T, ...,
+    /// duration. At least 2 (a duration below `T` is refused by [`Setup::new`]).
+    pub fn samples(&self, duration: Option<f64>) -> u64 {
+        let d = duration.unwrap_or(self.config.simulation.duration);
+        (d / self.period()).round() as u64 + 1
     }
 
     /// The arm at the configured initial state, integrated with the configured substep.
@@ -301,6 +309,47 @@ impl Setup {
     }
 }
 
+/// The most samples one run may have: sample times `k T` stay exact integers times `T`.
+pub const MAX_SAMPLES: f64 = 9.007_199_254_740_992e15; // 2^53
+
+/// `[simulation]` against the regulator's period `T` (s): a run has at least one period, the
+/// integration substep is at most `T`, and the samples can be counted.
+fn check_timing(sim: &SimSettings<JOINTS>, period: f64) -> Result<(), SetupError> {
+    let refuse = |field, value, reason| {
+        SetupError::Section(SimError::Config {
+            section: "simulation",
+            error: ofpid_core::ConfigError {
+                field,
+                joint: None,
+                value,
+                reason,
+            },
+        })
+    };
+    if sim.duration < period {
+        return Err(refuse(
+            "duration",
+            sim.duration,
+            "shorter than one sample period (controller.sample_period): a run needs at least two samples",
+        ));
+    }
+    if sim.duration / period >= MAX_SAMPLES {
+        return Err(refuse(
+            "duration",
+            sim.duration,
+            "more than 2^53 sample periods: the sample count and times would no longer be exact",
+        ));
+    }
+    if sim.substep > period {
+        return Err(refuse(
+            "substep",
+            sim.substep,
+            "longer than the sample period (controller.sample_period): the substep divides each period",
+        ));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -433,6 +482,32 @@ mod tests {
         assert!(e.contains("controller.torque_limit: required"), "{e}");
         // the simulation does not need one
         assert!(s.simulate(0.0, Some(0.01)).is_ok());
+    }
+
+    #[test]
+    fn runs_shorter_than_a_period_or_substeps_longer_are_refused() {
+        for (set, want) in [
+            (
+                "duration = 1e-9",
+                "[simulation] duration = 0.000000001: shorter than one sample period",
+            ),
+            (
+                "duration = 1e20",
+                "[simulation] duration = 100000000000000000000: more than 2^53",
+            ),
+            (
+                "substep = 0.01",
+                "[simulation] substep = 0.01: longer than the sample period",
+            ),
+        ] {
+            let e = Setup::parse(&format!("[simulation]\n{set}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want), "{set}: {e}");
+        }
+        let s = Setup::parse("[simulation]\nduration = 0.001\nsubstep = 0.001\n").unwrap();
+        assert_eq!(s.samples(None), 2);
+        assert_eq!(s.samples(Some(10.0)), 10_001);
     }
 
     #[test]

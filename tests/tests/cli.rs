@@ -187,3 +187,204 @@ fn a_wrong_joint_count_or_an_empty_file_is_explained() {
         assert!(stderr.contains(name) && stderr.contains(want), "{stderr}");
     }
 }
+
+/// `ofpid simulate ARGS` in `dir`: (exit code, stdout, stderr).
+fn simulate_in(dir: &std::path::Path, args: &[&str]) -> (Option<i32>, String, String) {
+    let out = Command::new(ofpid_bin())
+        .arg("simulate")
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn impossible_runs_are_refused_with_a_sentence() {
+    let dir = scratch_dir("impossible-runs");
+    for (args, want) in [
+        (
+            &["--duration", "1e-9"][..],
+            "[simulation] duration = 0.000000001: shorter than one sample period",
+        ),
+        (&["--duration", "1e20"][..], "more than 2^53 sample periods"),
+        (
+            &["--duration", "-1"][..],
+            "--duration -1: must be finite and > 0 s",
+        ),
+        (
+            &["--set", "simulation.substep=0.01"][..],
+            "[simulation] substep = 0.01: longer than the sample period",
+        ),
+        (&["--seed", "-1"][..], "a seed must be a whole number >= 0"),
+        (&["--csv-every", "0"][..], "must be a whole number >= 1"),
+        (
+            &["--noise", "0", "--plot", "/nonexistent/p.png"][..],
+            "/nonexistent/p.png: cannot write: directory /nonexistent does not exist",
+        ),
+    ] {
+        let (code, _, err) = simulate_in(&dir, args);
+        assert_ne!(code, Some(0), "{args:?} accepted");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(
+            !err.contains("Error {") && !err.contains("panicked"),
+            "{err}"
+        );
+    }
+    // nothing ran, so nothing was written
+    assert!(!dir.join("out").exists());
+}
+
+#[test]
+fn two_cases_need_case_in_the_file_name_and_stdout_takes_one() {
+    let dir = scratch_dir("case-names");
+    let (code, _, err) = simulate_in(&dir, &["--duration", "0.1", "--csv", "run.csv"]);
+    assert_ne!(code, Some(0));
+    assert!(err.contains("put {case} in the name"), "{err}");
+    assert!(!dir.join("run.csv").exists());
+    let (code, _, err) = simulate_in(
+        &dir,
+        &["--duration", "0.1", "--csv", "run-{case}.csv", "--no-plots"],
+    );
+    assert_eq!(code, Some(0), "{err}");
+    for case in ["noise-free", "noisy"] {
+        let text = std::fs::read_to_string(dir.join(format!("run-{case}.csv"))).unwrap();
+        assert_eq!(text.lines().count(), 102, "{case}: header + 101 samples");
+    }
+    // --no-plots: no plot, no saturation figure, and no out/ directory
+    assert!(!dir.join("out").exists());
+    // standard output: the CSV alone (the table goes to standard error)
+    let (code, out, err) = simulate_in(&dir, &["--duration", "0.1", "--csv", "-"]);
+    assert_ne!(code, Some(0));
+    assert!(err.contains("standard output takes one"), "{err}");
+    let (code, out2, err) = simulate_in(
+        &dir,
+        &[
+            "--duration",
+            "0.1",
+            "--noise",
+            "0",
+            "--csv",
+            "-",
+            "--no-plots",
+        ],
+    );
+    assert_eq!(code, Some(0), "{err}");
+    assert!(out.is_empty());
+    let lines: Vec<&str> = out2.lines().collect();
+    assert!(lines[0].starts_with("t,q1,q2,tau1,tau2,"), "{}", lines[0]);
+    assert!(
+        lines[0].ends_with(",v1,v2,integral1,integral2"),
+        "{}",
+        lines[0]
+    );
+    assert_eq!(lines.len(), 102);
+    assert!(err.contains("peak|tau|"), "the table is on stderr: {err}");
+    assert!(!dir.join("-").exists());
+}
+
+#[test]
+fn csv_every_keeps_every_nth_and_the_last_sample() {
+    let dir = scratch_dir("csv-every");
+    let (code, out, err) = simulate_in(
+        &dir,
+        &[
+            "--duration",
+            "0.1005",
+            "--noise",
+            "0",
+            "--csv",
+            "-",
+            "--csv-every",
+            "10",
+            "--no-plots",
+        ],
+    );
+    assert_eq!(code, Some(0), "{err}");
+    let t: Vec<f64> = out
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    // samples k = 0..=100 (0.1005 s rounds to 100 periods... plus 0.5: 101 periods)
+    let last = *t.last().unwrap();
+    assert!(
+        (last - 0.101).abs() < 1e-12 || (last - 0.100).abs() < 1e-12,
+        "{last}"
+    );
+    for (i, w) in t.windows(2).enumerate() {
+        if i + 2 < t.len() {
+            assert!((w[1] - w[0] - 0.01).abs() < 1e-9, "{w:?}");
+        }
+    }
+    assert_eq!(t[0], 0.0);
+}
+
+#[test]
+fn ctrl_c_keeps_the_complete_rows_and_says_so() {
+    let dir = scratch_dir("sigint");
+    let child = Command::new(ofpid_bin())
+        .args([
+            "simulate",
+            "--duration",
+            "100000",
+            "--noise",
+            "0",
+            "--csv",
+            "long.csv",
+            "--no-plots",
+        ])
+        .current_dir(&dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // wait until rows are being written (the partial file exists and has data), then Ctrl-C
+    let partial = || {
+        std::fs::read_dir(&dir).unwrap().flatten().find(|e| {
+            e.file_name()
+                .to_string_lossy()
+                .starts_with(".long.csv.partial")
+                && e.metadata().is_ok_and(|m| m.len() > 1 << 20)
+        })
+    };
+    for _ in 0..6000 {
+        if partial().is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    assert!(partial().is_some(), "the run never started writing");
+    // SAFETY: kill(2) on our own child
+    unsafe { libc_kill(child.id() as i32, 2) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(
+        err.contains("interrupted in case noise-free at t = "),
+        "{err}"
+    );
+    let text = std::fs::read_to_string(dir.join("long.csv")).unwrap();
+    let mut lines = text.lines();
+    let columns = lines.next().unwrap().split(',').count();
+    let mut rows = 0;
+    for l in lines {
+        let values: Vec<f64> = l.split(',').map(|v| v.parse().unwrap()).collect();
+        assert_eq!(values.len(), columns, "a cut row: {l}");
+        rows += 1;
+    }
+    assert!(rows > 1000 && rows < 100_000_001, "{rows}");
+    // the metrics of what ran are printed
+    assert!(String::from_utf8_lossy(&out.stdout).contains("noise-free      1"));
+    // no temporary file is left
+    assert!(partial().is_none());
+}
+
+extern "C" {
+    #[link_name = "kill"]
+    fn libc_kill(pid: i32, sig: i32) -> i32;
+}
