@@ -12,6 +12,9 @@ pub enum Preset {
     Paper,
     /// The other reading of the OCR: Kp = diag(150, 15), Ki = diag(5, 140).
     PaperKp150,
+    /// The paper's example on two CiA 402 drives at 1 kHz (for `drive`, `virtual-drive`).
+    #[value(name = "arm2-cia402")]
+    Arm2Cia402,
 }
 
 impl Preset {
@@ -20,6 +23,7 @@ impl Preset {
         match self {
             Preset::Paper => ofpid_setup::Preset::Paper,
             Preset::PaperKp150 => ofpid_setup::Preset::PaperKp150,
+            Preset::Arm2Cia402 => ofpid_setup::Preset::Arm2Cia402,
         }
     }
 
@@ -39,10 +43,19 @@ pub struct PresetArgs {
 
 /// Prints the preset's TOML on stdout.
 pub fn run(args: &PresetArgs) -> anyhow::Result<()> {
-    let name = args.name.setup().name();
-    println!("# ofpid preset {name}: edit and pass with `ofpid simulate --config FILE.toml`.");
-    println!("# `ofpid simulate` runs a noise-free case and, if [sensor] noise > 0, a noisy one.");
-    println!("{}", args.name.config().to_toml().trim_end());
+    let preset = args.name.setup();
+    let name = preset.name();
+    println!("# ofpid preset {name}: edit, then pass with `--config FILE.toml`; a file may also");
+    println!(
+        "# name only the settings it changes (the rest comes from `--preset`, default paper)."
+    );
+    if preset != ofpid_setup::Preset::Arm2Cia402 {
+        println!(
+            "# `ofpid simulate` runs a noise-free case and, if [sensor] noise > 0, a noisy one."
+        );
+        println!("# The [can] section of the drives: `ofpid preset arm2-cia402`.");
+    }
+    println!("{}", preset.to_toml().trim_end());
     Ok(())
 }
 

@@ -104,11 +104,214 @@ impl Config {
         })
     }
 
+    /// [`Config::to_toml`] with the meaning, unit and allowed values of each setting as a
+    /// comment on its line ([`describe`]).
+    pub fn to_commented_toml(&self) -> String {
+        let plain = self.to_toml();
+        let width = plain.lines().map(str::len).max().unwrap_or(0).min(60);
+        let mut section = String::new();
+        let mut seen: Vec<String> = Vec::new();
+        let mut out = String::new();
+        // the settings a section leaves unset, as comments, so that every one can be found
+        let unset = |section: &str, seen: &[String], out: &mut String| {
+            for (_, f, d) in SETTINGS
+                .iter()
+                .filter(|(s, f, _)| *s == section && !seen.iter().any(|k| k == f))
+            {
+                // before the blank line that ends the section
+                let blank = out.ends_with("\n\n");
+                if blank {
+                    out.pop();
+                }
+                out.push_str(&format!("# {f}: {d} (not set)\n"));
+                if blank {
+                    out.push('\n');
+                }
+            }
+        };
+        for line in plain.lines() {
+            let t = line.trim();
+            if let Some(h) = t.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
+                unset(&section, &seen, &mut out);
+                section = h.trim_matches(['[', ']']).to_string();
+                seen.clear();
+            }
+            if let Some((k, _)) = t.split_once('=') {
+                seen.push(k.trim().to_string());
+            }
+            let doc = t
+                .split_once('=')
+                .and_then(|(k, _)| describe(&section, k.trim()));
+            match doc {
+                Some(d) => out.push_str(&format!("{line:<width$}  # {d}\n")),
+                None => {
+                    out.push_str(line);
+                    out.push('\n');
+                }
+            }
+        }
+        unset(&section, &seen, &mut out);
+        out
+    }
+
     /// The configuration as TOML text (it parses back to the same value).
     pub fn to_toml(&self) -> String {
         // every field is a number, a bool, a string or an array of them
         toml::to_string(self).expect("a Config always serialises to TOML")
     }
+}
+
+/// Every setting of the file's sections with its meaning, unit and allowed values: the
+/// comments of [`Config::to_commented_toml`] (and of `ofpid preset`).
+pub const SETTINGS: [(&str, &str, &str); 36] = [
+    ("controller", "sample_period", "T: sampling period (s)"),
+    (
+        "controller",
+        "setpoint",
+        "q_d: desired joint positions (rad)",
+    ),
+    (
+        "controller",
+        "lambda",
+        "weight of the saturated integral, > 0 (1/s)",
+    ),
+    (
+        "controller",
+        "alpha",
+        "exponent of the saturated function s, > 0",
+    ),
+    ("controller", "beta", "saturation point of s, > delta (rad)"),
+    (
+        "controller",
+        "delta",
+        "end of the linear part of s, > 0 (rad)",
+    ),
+    (
+        "controller",
+        "kp",
+        "Kp: proportional gains (N m/rad); Kp + Ki is the stiffness",
+    ),
+    ("controller", "ki", "Ki: integral gains (N m/rad)"),
+    (
+        "controller",
+        "kd",
+        "Kd: gains on the velocity estimate v (N m s/rad)",
+    ),
+    (
+        "controller",
+        "a",
+        "A: poles of the dirty-derivative filter (1/s)",
+    ),
+    (
+        "controller",
+        "b",
+        "B: input gains of the filter (1/s); v = qc + B q",
+    ),
+    (
+        "controller",
+        "torque_limit",
+        "largest |tau| per joint (N m); optional, required by `ofpid drive`",
+    ),
+    (
+        "controller",
+        "discretisation",
+        "\"forward-euler\" or \"zero-order-hold\" (the filter)",
+    ),
+    (
+        "controller",
+        "filter_init",
+        "qc(0): \"first-measurement\" (v(0) = 0) or \"zero\" (the paper's qc(0) = 0)",
+    ),
+    ("plant", "theta1", "inertia (kg m^2), Table I"),
+    ("plant", "theta2", "coupling inertia (kg m^2), Table I"),
+    ("plant", "theta3", "link-2 inertia (kg m^2), Table I"),
+    (
+        "plant",
+        "theta4",
+        "gravity coefficient of joint 1 (N m), Table I",
+    ),
+    (
+        "plant",
+        "theta5",
+        "gravity coefficient of link 2 (N m), Table I",
+    ),
+    (
+        "plant",
+        "theta6",
+        "viscous friction of joint 1 (N m s/rad), Table I",
+    ),
+    (
+        "plant",
+        "theta7",
+        "viscous friction of joint 2 (N m s/rad), Table I",
+    ),
+    (
+        "plant",
+        "theta8_positive",
+        "Coulomb level of joint 1 moving forward (N m), Table I",
+    ),
+    (
+        "plant",
+        "theta8_negative",
+        "Coulomb level of joint 1 moving backward (N m), Table I",
+    ),
+    ("plant", "theta9", "Coulomb level of joint 2 (N m), Table I"),
+    (
+        "plant",
+        "coulomb",
+        "simulate Coulomb friction and stiction: true or false",
+    ),
+    (
+        "sensor",
+        "noise",
+        "amplitude of uniform position noise of the noisy case (rad); 0 = none",
+    ),
+    ("sensor", "seed", "seed of the noise, a whole number >= 0"),
+    (
+        "sensor",
+        "counts_per_rev",
+        "encoder counts per revolution; absent = no quantisation",
+    ),
+    (
+        "sensor",
+        "counts_per_rad",
+        "encoder counts per rad (instead of counts_per_rev)",
+    ),
+    (
+        "actuator",
+        "torque_step",
+        "torque resolution per joint (N m); absent = continuous",
+    ),
+    (
+        "actuator",
+        "torque_limit",
+        "drive torque limit per joint (N m); absent = none",
+    ),
+    (
+        "actuator",
+        "delay_samples",
+        "samples between command and application, >= 0",
+    ),
+    ("simulation", "duration", "simulated time (s), at least T"),
+    ("simulation", "initial_q", "initial joint positions (rad)"),
+    (
+        "simulation",
+        "initial_dq",
+        "initial joint velocities (rad/s)",
+    ),
+    (
+        "simulation",
+        "substep",
+        "largest RK4 substep inside a period (s), at most T",
+    ),
+];
+
+/// What the setting `section.field` means ([`SETTINGS`]).
+pub fn describe(section: &str, field: &str) -> Option<&'static str> {
+    SETTINGS
+        .iter()
+        .find(|(s, f, _)| *s == section && *f == field)
+        .map(|(_, _, d)| *d)
 }
 
 /// `--set SECTION.FIELD=VALUE`: one setting changed after the file is read, as FMPy's start

@@ -19,7 +19,7 @@ pub mod error;
 pub mod preset;
 pub mod setup;
 
-pub use config::{Config, Setting};
+pub use config::{describe, Config, Setting};
 pub use error::SetupError;
 pub use preset::Preset;
 pub use setup::{CanSetup, Setup, JOINTS};

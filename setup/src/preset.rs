@@ -14,17 +14,32 @@ pub enum Preset {
     Paper,
     /// The other reading: Kp = diag(150, 15), Ki = diag(5, 140).
     PaperKp150,
+    /// The paper's example on two CiA 402 drives at 1 kHz (`examples/arm2-cia402.toml`):
+    /// the configuration `ofpid drive` and `ofpid virtual-drive` start from.
+    Arm2Cia402,
 }
+
+/// The CiA 402 example, as shipped in `examples/` (with its comments).
+pub const ARM2_CIA402_TOML: &str = include_str!("../../examples/arm2-cia402.toml");
 
 impl Preset {
     /// Every preset, in the order `ofpid preset --help` lists them.
-    pub const ALL: [Preset; 2] = [Preset::Paper, Preset::PaperKp150];
+    pub const ALL: [Preset; 3] = [Preset::Paper, Preset::PaperKp150, Preset::Arm2Cia402];
 
-    /// The name on the command line (`paper`, `paper-kp150`).
+    /// The name on the command line (`paper`, `paper-kp150`, `arm2-cia402`).
     pub fn name(self) -> &'static str {
         match self {
             Preset::Paper => "paper",
             Preset::PaperKp150 => "paper-kp150",
+            Preset::Arm2Cia402 => "arm2-cia402",
+        }
+    }
+
+    /// The preset as TOML with a comment on every setting (units, allowed values).
+    pub fn to_toml(self) -> String {
+        match self {
+            Preset::Arm2Cia402 => ARM2_CIA402_TOML.to_string(),
+            p => p.config().to_commented_toml(),
         }
     }
 
@@ -34,6 +49,11 @@ impl Preset {
         let controller = match self {
             Preset::Paper => RegulatorConfig::paper(),
             Preset::PaperKp150 => RegulatorConfig::paper_kp150(),
+            Preset::Arm2Cia402 => {
+                return Config::parse(ARM2_CIA402_TOML)
+                    // the shipped example is tested to parse (tests below)
+                    .expect("examples/arm2-cia402.toml parses");
+            }
         };
         Config {
             controller,
@@ -58,7 +78,31 @@ mod tests {
         for p in Preset::ALL {
             let c = p.config();
             assert_eq!(Config::parse(&c.to_toml()).unwrap(), c);
+            // the commented text a user edits is the same configuration
+            assert_eq!(Config::parse(&p.to_toml()).unwrap(), c, "{}", p.name());
+            crate::Setup::new(c).unwrap();
         }
         assert_eq!(Preset::PaperKp150.config().controller.kp[0], 150.0);
+        assert!(Preset::Arm2Cia402.config().can.is_some());
+    }
+
+    #[test]
+    fn every_setting_of_a_preset_is_commented() {
+        for p in [Preset::Paper, Preset::PaperKp150] {
+            let text = p.to_toml();
+            for line in text.lines() {
+                let l = line.trim();
+                if l.is_empty() || l.starts_with('#') || l.starts_with('[') {
+                    continue;
+                }
+                assert!(l.contains(" # "), "{}: no comment on {l:?}", p.name());
+            }
+            assert!(text.contains("filter_init = \"first-measurement\""));
+            assert!(text.contains("\"zero\" (the paper's qc(0) = 0)"));
+            assert!(text.contains("\"forward-euler\" or \"zero-order-hold\""));
+            // settings the preset leaves unset are listed too
+            assert!(text.contains("# torque_limit: largest |tau| per joint (N m)"));
+            assert!(text.contains("sample_period = 0.001") && text.contains("(s)"));
+        }
     }
 }
