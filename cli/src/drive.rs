@@ -3,12 +3,14 @@
 
 use std::path::PathBuf;
 
+use crate::preset::Preset;
+use crate::source::ConfigArgs;
 use anyhow::{anyhow, bail, Context};
 use clap::Args;
 use ofpid_can::driver::{self, Outcome};
 use ofpid_can::telemetry::spawn_writer;
 use ofpid_can::transport::SocketTransport;
-use ofpid_setup::{Setting, Setup, JOINTS};
+use ofpid_setup::JOINTS;
 
 /// Arguments of `ofpid drive`.
 #[derive(Debug, Args)]
@@ -16,14 +18,11 @@ pub struct DriveArgs {
     /// CAN interface (default: `iface` in the `[can]` section).
     #[arg(long, value_name = "IFACE")]
     pub iface: Option<String>,
-    /// Configuration file with a `[can]` section (see examples/arm2-cia402.toml).
-    #[arg(long, value_name = "FILE.toml")]
-    pub config: PathBuf,
-    /// Change one setting after the file, e.g. `--set can.watchdog_cycles=5` (repeatable).
-    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
-    pub set: Vec<Setting>,
+    /// `--preset arm2-cia402` or `--config FILE.toml` (one of them is required), `--set`.
+    #[command(flatten)]
+    pub source: ConfigArgs,
     /// Running time from t = 0 (s) (until Ctrl-C without it).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub duration: Option<f64>,
     /// CSV of t,q1,q2,tau1,tau2 per cycle.
     #[arg(long, value_name = "FILE")]
@@ -42,10 +41,14 @@ pub struct DriveArgs {
 
 /// Runs `ofpid drive`.
 pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
-    let path = &args.config;
-    let setup = Setup::load_with(path, &args.set)?;
+    args.source.require_explicit("ofpid drive")?;
+    // a file names its own drives and limits: it changes the paper preset, never the
+    // CAN example, unless `--preset arm2-cia402` says so
+    let setup = args.source.setup(Preset::Paper)?;
+    // errors name the file, or the preset
+    let path = args.source.origin();
     // hardware is never driven without a per-joint torque limit (checked by --check too)
-    let can = setup.check_drivable().map_err(|e| e.in_file(path))?;
+    let can = setup.check_drivable().map_err(|e| e.in_file(&path))?;
     let settings = setup
         .driver_settings(args.lockstep, args.duration)
         .map_err(|e| anyhow!("{e}"))?;
@@ -80,7 +83,7 @@ pub fn run(args: &DriveArgs) -> anyhow::Result<()> {
     let (telemetry, writer) = spawn_writer::<JOINTS>(opts, 1 << 16)?;
     let d = setup
         .driver(transport, settings, telemetry)
-        .map_err(|e| e.in_file(path))?;
+        .map_err(|e| e.in_file(&path))?;
     let control = driver::spawn(d, can.config.realtime.clone(), stop)?;
     let (outcome, _warnings, d) = control
         .join()

@@ -7,6 +7,7 @@ mod output;
 mod plot;
 mod preset;
 mod simulate;
+mod source;
 mod virtual_drive;
 
 use clap::{Parser, Subcommand};

@@ -17,12 +17,13 @@
 use crate::output::{Output, Target};
 use crate::plot;
 use crate::preset::Preset;
+use crate::source::ConfigArgs;
 use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ofpid_core::Vector;
 use ofpid_plant::{Metrics, MetricsAccumulator, Sample, Trace};
-use ofpid_setup::{Config, Setting, Setup};
+use ofpid_setup::Setup;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -35,16 +36,9 @@ pub const PLOT_SAMPLES: u64 = 20_000;
 /// Arguments of `ofpid simulate`.
 #[derive(Debug, Args, Default)]
 pub struct SimulateArgs {
-    /// Built-in configuration to start from (a `--config` file changes it) [default: paper].
-    #[arg(long, value_enum)]
-    pub preset: Option<Preset>,
-    /// Configuration file: the settings it names change the preset (see `ofpid preset paper`
-    /// for every setting).
-    #[arg(long, value_name = "FILE.toml")]
-    pub config: Option<PathBuf>,
-    /// Change one setting after the file, e.g. `--set controller.lambda=0.5` (repeatable).
-    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
-    pub set: Vec<Setting>,
+    /// `--preset` [default: paper], `--config`, `--set`.
+    #[command(flatten)]
+    pub source: ConfigArgs,
     /// Simulated time [s] [default: `[simulation] duration`, 10 s in the presets].
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub duration: Option<f64>,
@@ -358,11 +352,7 @@ impl Progress {
 
 /// The configuration after applying the command-line overrides, resolved.
 fn configure(args: &SimulateArgs) -> anyhow::Result<Setup> {
-    let base = args.preset.unwrap_or_default().config();
-    let mut cfg = match &args.config {
-        Some(path) => Config::load_over(&base, path, &args.set)?,
-        None => Config::parse_over(&base, "", &args.set)?,
-    };
+    let mut cfg = args.source.config(Preset::Paper)?;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration {d}: must be finite and > 0 s");
@@ -390,11 +380,7 @@ fn configure(args: &SimulateArgs) -> anyhow::Result<Setup> {
     if !(args.plot_span.is_finite() && args.plot_span > 0.0) {
         bail!("--plot-span {}: must be finite and > 0 s", args.plot_span);
     }
-    let setup = Setup::new(cfg);
-    Ok(match &args.config {
-        Some(path) => setup.map_err(|e| e.in_file(path))?,
-        None => setup?,
-    })
+    args.source.resolve(cfg)
 }
 
 /// Where one case's file goes: `given` (with `{case}` replaced; required when several cases

@@ -1,13 +1,13 @@
 //! `ofpid virtual-drive`: CiA 402 drives emulated on a CAN interface with the simulated arm
 //! of the config (ofpid-can's `VirtualDrive`), with fault injection for tests.
 
-use std::path::PathBuf;
-
+use crate::preset::Preset;
+use crate::source::ConfigArgs;
 use anyhow::{bail, Context};
 use clap::Args;
 use ofpid_can::transport::SocketTransport;
 use ofpid_can::virtual_drive::FaultPlan;
-use ofpid_setup::{Setting, Setup, JOINTS};
+use ofpid_setup::JOINTS;
 
 /// Arguments of `ofpid virtual-drive`.
 #[derive(Debug, Args)]
@@ -15,12 +15,9 @@ pub struct VirtualDriveArgs {
     /// CAN interface (default: `iface` in the `[can]` section).
     #[arg(long, value_name = "IFACE")]
     pub iface: Option<String>,
-    /// Configuration file with a `[can]` section (the same one `ofpid drive` uses).
-    #[arg(long, value_name = "FILE.toml")]
-    pub config: PathBuf,
-    /// Change one setting after the file, e.g. `--set can.watchdog_cycles=5` (repeatable).
-    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
-    pub set: Vec<Setting>,
+    /// `--preset arm2-cia402` or `--config FILE.toml` (one of them is required), `--set`.
+    #[command(flatten)]
+    pub source: ConfigArgs,
     /// Advance the arm with the wall clock instead of one period per SYNC.
     #[arg(long)]
     pub realtime: bool,
@@ -43,11 +40,15 @@ pub struct VirtualDriveArgs {
 
 /// Runs `ofpid virtual-drive` until SIGINT/SIGTERM.
 pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
-    let path = &args.config;
-    let setup = Setup::load_with(path, &args.set)?;
+    args.source.require_explicit("ofpid virtual-drive")?;
+    // a file names its own drives and limits: it changes the paper preset, never the
+    // CAN example, unless `--preset arm2-cia402` says so
+    let setup = args.source.setup(Preset::Paper)?;
+    // errors name the file, or the preset
+    let path = args.source.origin();
     let can = setup
         .can("`ofpid virtual-drive` emulates the drives")
-        .map_err(|e| e.in_file(path))?;
+        .map_err(|e| e.in_file(&path))?;
     if !(1..=JOINTS).contains(&args.fault_joint) {
         bail!("--fault-joint {}: must be 1 or {JOINTS}", args.fault_joint);
     }
@@ -73,7 +74,7 @@ pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
         ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
     let mut vd = setup
         .virtual_drive(transport, args.realtime)
-        .map_err(|e| e.in_file(path))?
+        .map_err(|e| e.in_file(&path))?
         .with_plan(plan);
     eprintln!(
         "ofpid virtual-drive: {} drives on {iface} (nodes {}), {} mode; Ctrl-C to stop",

@@ -167,3 +167,57 @@ fn drive_refuses_a_torque_limit_beyond_the_drive_range() {
         }
     }
 }
+
+#[test]
+fn hardware_commands_need_a_named_configuration() {
+    for cmd in ["drive", "virtual-drive"] {
+        let out = ofpid().args([cmd, "--iface", "vcan9"]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(err.contains("needs --config FILE.toml"), "{cmd}: {err}");
+    }
+    // the shipped example by name gives the same layout as the file
+    let by_name = ofpid()
+        .args(["drive", "--check", "--preset", "arm2-cia402"])
+        .output()
+        .unwrap();
+    let by_file = ofpid()
+        .args(["drive", "--check", "--config"])
+        .arg(example())
+        .output()
+        .unwrap();
+    assert!(by_name.status.success() && by_file.status.success());
+    let lines = |o: &std::process::Output| -> Vec<String> {
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .skip(1)
+            .map(String::from)
+            .collect()
+    };
+    assert_eq!(lines(&by_name), lines(&by_file));
+    assert!(String::from_utf8_lossy(&by_name.stdout).starts_with("preset arm2-cia402: OK"));
+    // a file changes the paper preset, so a [can] file without a torque limit gets none
+    // from the example
+    let text = std::fs::read_to_string(example()).unwrap();
+    let p = with(
+        "nolimit-over-paper.toml",
+        &text.replace("torque_limit = [300.0, 300.0]", ""),
+    );
+    let out = ofpid()
+        .args(["drive", "--check", "--config"])
+        .arg(&p)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    // a negative duration is a sentence, not a parse error
+    let out = ofpid()
+        .args(["drive", "--check", "--duration", "-1", "--config"])
+        .arg(example())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--duration: must be finite and >= 0 s"),
+        "{err}"
+    );
+}
