@@ -338,8 +338,24 @@ impl CanConfig {
             }
             let rpdo_id = j.rpdo_id.unwrap_or(canopen::default_rpdo_id(1, j.node_id));
             let tpdo_id = j.tpdo_id.unwrap_or(canopen::default_tpdo_id(1, j.node_id));
-            for (name, id) in [("rpdo_id", rpdo_id), ("tpdo_id", tpdo_id)] {
-                if id == 0 || id > 0x7FF || id == self.sync_id {
+            for (name, id, given) in [
+                ("rpdo_id", rpdo_id, j.rpdo_id.is_some()),
+                ("tpdo_id", tpdo_id, j.tpdo_id.is_some()),
+            ] {
+                // a clash with SYNC names both fields; the one at fault is the PDO's if it
+                // was written out, else the SYNC's (the PDO has its CiA 301 default)
+                if id == self.sync_id {
+                    let (field, other) = if given {
+                        (f(name), "can.sync_id".to_string())
+                    } else {
+                        ("can.sync_id".to_string(), f(name))
+                    };
+                    return Err(CanConfigError::new(
+                        field,
+                        CanConfigErrorKind::CobIdInUse { id, other },
+                    ));
+                }
+                if id == 0 || id > 0x7FF {
                     return Err(CanConfigError::new(
                         f(name),
                         CanConfigErrorKind::UnusableCobId { id },
@@ -492,6 +508,17 @@ mod tests {
         assert_eq!(
             b.resolve(2, 1e-3).unwrap_err().field,
             "can.joints[0].rpdo_id"
+        );
+        let e = b.resolve(2, 1e-3).unwrap_err().to_string();
+        assert!(e.contains("also used by can.sync_id"), "{e}");
+        // a SYNC moved onto a default TPDO is the SYNC's fault
+        let mut b = c.clone();
+        b.sync_id = 0x181;
+        let e = b.resolve(2, 1e-3).unwrap_err();
+        assert_eq!(e.field, "can.sync_id");
+        assert!(
+            e.to_string().contains("also used by can.joints[0].tpdo_id"),
+            "{e}"
         );
         let mut b = c.clone();
         b.feedback_deadline = 1.5;
