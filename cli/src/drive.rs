@@ -21,10 +21,10 @@ pub struct DriveArgs {
     /// `--preset arm2-cia402` or `--config FILE.toml` (one of them is required), `--set`.
     #[command(flatten)]
     pub source: ConfigArgs,
-    /// Running time from t = 0 (s) (until Ctrl-C without it).
+    /// Running time from t = 0 [s] [default: until Ctrl-C].
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub duration: Option<f64>,
-    /// CSV of t,q1,q2,tau1,tau2 per cycle.
+    /// CSV of t,q1,q2,tau1,tau2 per cycle [s, rad, N m].
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
     /// candump-format log of every frame sent and received.

@@ -10,7 +10,7 @@ pub enum Preset {
     /// Section IV read with Ki = diag(150, 15), Kp = diag(5, 140); settles within about 1 s.
     #[default]
     Paper,
-    /// The other reading of the OCR: Kp = diag(150, 15), Ki = diag(5, 140).
+    /// The other reading of the example's gains: Kp = diag(150, 15), Ki = diag(5, 140).
     PaperKp150,
     /// The paper's example on two CiA 402 drives at 1 kHz (for `drive`, `virtual-drive`).
     #[value(name = "arm2-cia402")]

@@ -24,16 +24,16 @@ pub struct VirtualDriveArgs {
     /// Joint the fault options apply to (1-based).
     #[arg(long, value_name = "J", default_value_t = 1)]
     pub fault_joint: usize,
-    /// Stop replying (no TPDO, no heartbeat) from this running time on (s).
-    #[arg(long, value_name = "S")]
+    /// Stop replying (no TPDO, no heartbeat) from this running time on [s].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub fault_silent_after: Option<f64>,
-    /// Enter Fault (with EMCY 0x2310) at this running time (s).
-    #[arg(long, value_name = "S")]
+    /// Enter Fault (with EMCY 0x2310) at this running time [s].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub fault_at: Option<f64>,
     /// Drop this fraction of TPDOs (0..=1).
-    #[arg(long, value_name = "F", default_value_t = 0.0)]
+    #[arg(long, value_name = "F", default_value_t = 0.0, allow_hyphen_values = true)]
     pub fault_drop: f64,
-    /// Send TPDOs this many microseconds after SYNC.
+    /// Send TPDOs this many microseconds after SYNC [us].
     #[arg(long, value_name = "US", default_value_t = 0)]
     pub fault_late_us: u64,
 }
@@ -51,6 +51,14 @@ pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
         .map_err(|e| e.in_file(&path))?;
     if !(1..=JOINTS).contains(&args.fault_joint) {
         bail!("--fault-joint {}: must be 1 or {JOINTS}", args.fault_joint);
+    }
+    for (flag, v) in [
+        ("--fault-silent-after", args.fault_silent_after),
+        ("--fault-at", args.fault_at),
+    ] {
+        if let Some(t) = v.filter(|t| !(t.is_finite() && *t >= 0.0)) {
+            bail!("{flag} {t}: must be a running time >= 0 s");
+        }
     }
     if !(0.0..=1.0).contains(&args.fault_drop) {
         bail!(
