@@ -13,6 +13,8 @@
 //!   designing for a plant (with a simulated settling-time target).
 //! * [`studies`]: the Monte Carlo of global convergence (on all cores, reproducible per-run
 //!   seeds) and the stiffness trade-off, as functions that return their data.
+//! * [`shards`]: a Monte Carlo study split over machines (shard `K/N`), its runs as JSON
+//!   lines, and the merge of the parts into the result of one unsharded run.
 //!
 //! `ofpid-core` keeps only the control law; `ofpid-plant` only the robot and the simulation.
 //! Units throughout: rad, rad/s, N m, s.
@@ -22,6 +24,7 @@ pub mod conditions;
 pub mod design;
 pub mod grid;
 pub mod lemma;
+pub mod shards;
 pub mod studies;
 
 pub use bounds::{
@@ -39,8 +42,8 @@ pub use grid::{
 };
 pub use lemma::{lemma1, Lemma1};
 pub use studies::{
-    convergence_run, monte_carlo, run_initial_state, run_seed, tradeoff, ConvergenceRun,
-    MonteCarlo, MonteCarloSpec, TradeoffRow,
+    convergence_run, monte_carlo, monte_carlo_runs, run_initial_state, run_seed, tradeoff,
+    ConvergenceRun, MonteCarlo, MonteCarloSpec, TradeoffRow,
 };
 
 use ofpid_core::ConfigError;

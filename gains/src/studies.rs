@@ -19,6 +19,7 @@ use ofpid_plant::{
 };
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 /// Outcome of one closed-loop run from an arbitrary initial state ([`convergence_run`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -105,7 +106,8 @@ pub fn convergence_run<P: Plant<N>, const N: usize>(
 }
 
 /// Settings of [`monte_carlo`]; the defaults are those of `ofpid gains montecarlo`.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MonteCarloSpec {
     /// Number of random initial states (`> 0`).
     pub runs: usize,
@@ -239,10 +241,29 @@ pub fn monte_carlo<P, const N: usize>(
 where
     P: Plant<N> + Clone + Send + Sync,
 {
+    let runs = monte_carlo_runs(cfg, plant, spec, 0..spec.runs, progress)?;
+    Ok(MonteCarlo::from_runs(*spec, runs))
+}
+
+/// The runs `indices` (each `< spec.runs`) of the study [`monte_carlo`] runs, in parallel on
+/// rayon's pool, in the order of `indices`: run `i` is the same whichever other runs are
+/// computed with it, so a study can be split over machines ([`crate::shards`]). `progress` is
+/// called once per finished run.
+pub fn monte_carlo_runs<P, const N: usize>(
+    cfg: &RegulatorConfig<N>,
+    plant: &P,
+    spec: &MonteCarloSpec,
+    indices: impl IntoParallelIterator<Item = usize>,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<MonteCarloRun<N>>, SimError>
+where
+    P: Plant<N> + Clone + Send + Sync,
+{
     spec.validate().map_err(SimError::config("montecarlo"))?;
-    let runs: Vec<MonteCarloRun<N>> = (0..spec.runs)
+    indices
         .into_par_iter()
         .map(|index| {
+            debug_assert!(index < spec.runs);
             let seed = run_seed(spec.seed, index);
             let x0 = run_initial_state(seed, spec.max_speed);
             let result =
@@ -254,44 +275,51 @@ where
                 result,
             })
         })
-        .collect::<Result<_, _>>()?;
-    let converged = runs.iter().filter(|r| r.result.converged).count();
-    let slowest = runs
-        .iter()
-        .filter(|r| r.result.converged)
-        .max_by(|x, y| {
-            x.result
-                .settle
-                .partial_cmp(&y.result.settle)
-                .unwrap_or(std::cmp::Ordering::Equal)
-        })
-        .map(|r| r.index);
-    let error = |r: &MonteCarloRun<N>| {
-        let e = r.result.final_error;
-        if e.is_nan() {
-            f64::INFINITY
-        } else {
-            e
+        .collect()
+}
+
+impl<const N: usize> MonteCarlo<N> {
+    /// The study of `spec` from its runs (every index `0..spec.runs` once, in index order):
+    /// counts the converged runs and finds the slowest and the worst (see the fields).
+    pub fn from_runs(spec: MonteCarloSpec, runs: Vec<MonteCarloRun<N>>) -> Self {
+        let converged = runs.iter().filter(|r| r.result.converged).count();
+        let slowest = runs
+            .iter()
+            .filter(|r| r.result.converged)
+            .max_by(|x, y| {
+                x.result
+                    .settle
+                    .partial_cmp(&y.result.settle)
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            })
+            .map(|r| r.index);
+        let error = |r: &MonteCarloRun<N>| {
+            let e = r.result.final_error;
+            if e.is_nan() {
+                f64::INFINITY
+            } else {
+                e
+            }
+        };
+        let worst_failure = runs
+            .iter()
+            .filter(|r| !r.result.converged)
+            .max_by(|x, y| error(x).total_cmp(&error(y)))
+            .map(|r| r.index);
+        let worst = worst_failure.or(slowest).unwrap_or(0);
+        let peak_torque = runs
+            .iter()
+            .map(|r| r.result.peak_torque)
+            .fold(0.0, f64::max);
+        MonteCarlo {
+            spec,
+            runs,
+            converged,
+            slowest,
+            worst,
+            peak_torque,
         }
-    };
-    let worst_failure = runs
-        .iter()
-        .filter(|r| !r.result.converged)
-        .max_by(|x, y| error(x).total_cmp(&error(y)))
-        .map(|r| r.index);
-    let worst = worst_failure.or(slowest).unwrap_or(0);
-    let peak_torque = runs
-        .iter()
-        .map(|r| r.result.peak_torque)
-        .fold(0.0, f64::max);
-    Ok(MonteCarlo {
-        spec: *spec,
-        runs,
-        converged,
-        slowest,
-        worst,
-        peak_torque,
-    })
+    }
 }
 
 /// One row of [`tradeoff`]: a certified design for a wished stiffness and its nominal move.
