@@ -1,32 +1,44 @@
 //! `ofpid gains`: the paper's stability conditions (20)-(24) for a robot and its gains.
 //!
-//! * `ofpid gains check [--preset paper | --config FILE]`: a table of every condition with
-//!   its two sides, its margin and the verdict (both OCR readings of (22) and (23)).
-//! * `ofpid gains design [--config FILE] [--settle S | --stiffness K1,K2]`: certified gains,
-//!   printed as a complete TOML configuration that `ofpid simulate --config` accepts.
+//! * `ofpid gains check`: a table of every condition with its two sides, its margin and the
+//!   verdict (both OCR readings of (22) and (23)).
+//! * `ofpid gains design [--settle S | --stiffness K1,K2]`: certified gains, printed as a
+//!   complete TOML configuration that `ofpid simulate --config` accepts.
 //! * `ofpid gains montecarlo`: many random initial states (positions on the whole circle,
-//!   velocities up to 10 rad/s) on the arm without Coulomb friction, on both cores.
+//!   velocities up to 10 rad/s), on all cores; `--shard K/N --jsonl FILE` runs one part of
+//!   the study on one machine, and `ofpid gains merge` combines the parts into the report
+//!   one run gives.
+//! * `ofpid gains tradeoff`: certified gains for a range of stiffnesses.
+//!
+//! Every subcommand reads its configuration as `ofpid simulate` does: `--preset NAME`,
+//! `--config FILE` (its settings change the preset), `--set SECTION.FIELD=VALUE`, then
+//! `--coulomb`/`--no-coulomb` and `--qd Q1,Q2`.
 //!
 //! The conditions are those of the continuous-time proof: no Coulomb friction, no torque
 //! clamping. See `docs/gains.md` for the finding on the paper's own example.
 //!
 //! All the computing is in `ofpid-gains`; this module parses, calls it and prints.
 //! Exit status of `check`: 0 certified, 1 not certified (the table is still printed), 2 error.
-//! `design` exits 0 only with certified gains, else 1 with the reason.
+//! `design` exits 0 only with certified gains, else 1 with the reason. A bad flag or flag
+//! value (e.g. `--settle -1`) exits 2 with a sentence, as for every `ofpid` command.
 
 use crate::preset::Preset;
+use crate::simulate::parse_qd;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ofpid_core::{RegulatorConfig, Vector};
+use ofpid_gains::shards::{self, Part, Shard};
 use ofpid_gains::{
-    bounds, studies, Binding, Condition, Conditions, Design, GridSpec, MonteCarloSpec,
+    bounds, studies, Binding, Condition, Conditions, Design, GridSpec, MonteCarlo, MonteCarloSpec,
     SampledBounds, Wishes,
 };
 use ofpid_plant::{ArmParams, TwoLinkArm};
-use ofpid_setup::{Config, Setup};
+use ofpid_setup::{Config, Setting, Setup};
+use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::io::{BufReader, Write};
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// Arguments of `ofpid gains`.
@@ -38,14 +50,18 @@ pub struct GainsArgs {
 
 #[derive(Debug, Subcommand)]
 enum GainsCommand {
-    /// Print a table of conditions (20)-(24) for the gains and the arm of a preset or file.
+    /// Print a table of conditions (20)-(24) for the gains and the arm of a configuration.
     #[command(after_help = CHECK_EXIT)]
     Check(CheckArgs),
     /// Propose gains that satisfy (20)-(24); prints a TOML configuration for `simulate`.
     #[command(after_help = DESIGN_EXIT)]
     Design(DesignArgs),
-    /// Random initial states on the arm without Coulomb friction: do they all converge?
+    /// Random initial states: do they all converge? (`--shard K/N --jsonl FILE` for one part.)
+    #[command(after_help = MONTECARLO_EXIT)]
     Montecarlo(MonteCarloArgs),
+    /// Combine the JSON-lines parts of a sharded `gains montecarlo` into its report.
+    #[command(after_help = MERGE_EXIT)]
+    Merge(MergeArgs),
     /// Certified gains for a range of stiffnesses: simulated settling time against peak torque.
     Tradeoff(TradeoffArgs),
 }
@@ -53,30 +69,78 @@ enum GainsCommand {
 /// `ofpid gains check --help`: the exit statuses, like `cmp` and `diff`.
 const CHECK_EXIT: &str =
     "Exit status: 0 if the gains are certified (YES), 1 if they are not (NO; the table \
-is still printed), 2 on an error (bad configuration, unreadable file).";
+is still printed), 2 on an error (bad configuration, unreadable file, bad flag value).";
 
 /// `ofpid gains design --help`: the exit statuses.
 const DESIGN_EXIT: &str = "Exit status: 0 with certified gains; 1 if no certified gains can be designed \
 (the reason is printed, e.g. a joint without viscous damping, for which condition (20) never holds) \
-or on any other error.";
+or on any other error; 2 on a bad flag or flag value (e.g. --settle -1). A missed --settle target \
+is a warning on stderr (the gains are still certified, exit 0).";
 
-/// Where the gains and the arm come from.
-#[derive(Debug, Args, Clone)]
+/// `ofpid gains montecarlo --help`: sharding and the exit statuses.
+const MONTECARLO_EXIT: &str =
+    "On many machines: run N copies with --shard K/N --jsonl part-K.jsonl \
+(K = 0..N-1, e.g. $SLURM_ARRAY_TASK_ID of `sbatch --array=0-3`, or $JOB_COMPLETION_INDEX of a \
+Kubernetes indexed Job), each on all its cores, then `ofpid gains merge part-*.jsonl`. Run i \
+belongs to shard i mod N and its initial state depends only on (--seed, i), so the merged report \
+is the one a single run prints.\n\nExit status: 0 on success; 1 on an error, or with \
+--require-all if a run did not converge; 2 on a bad flag or flag value.";
+
+/// `ofpid gains merge --help`: the exit statuses.
+const MERGE_EXIT: &str = "The parts must be of one study (same settings, gains, arm and setpoint) \
+and hold every run exactly once; else merge names the part and the run and prints no report.\n\n\
+Exit status: 0 on success; 1 if the parts are incomplete, duplicated, mixed or unreadable, or \
+with --require-all if a run did not converge; 2 on a bad flag.";
+
+/// Where the gains and the arm come from: as for `ofpid simulate`.
+#[derive(Debug, Args)]
 struct Source {
-    /// Built-in configuration [default: paper].
-    #[arg(long, value_enum, conflicts_with = "config")]
+    /// Built-in configuration to start from (a `--config` file changes it) [default: paper].
+    #[arg(long, value_enum)]
     preset: Option<Preset>,
-    /// Configuration file (the format of `ofpid preset paper`).
+    /// Configuration file: the settings it names change the preset (see `ofpid preset paper`
+    /// for every setting).
     #[arg(long, value_name = "FILE.toml")]
     config: Option<PathBuf>,
+    /// Change one setting after the file, e.g. `--set controller.lambda=0.01` (repeatable).
+    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
+    set: Vec<Setting>,
+    /// Keep the arm's Coulomb friction [default: `[plant] coulomb` of the configuration; the
+    /// presets have it].
+    #[arg(long, overrides_with = "no_coulomb")]
+    coulomb: bool,
+    /// Leave out the arm's Coulomb friction (the model of the proof).
+    #[arg(long, overrides_with = "coulomb")]
+    no_coulomb: bool,
+    /// Desired joint positions q_d [rad], e.g. `0.785,1.571` or `pi/4,pi/2` [default: the
+    /// configuration's; the presets: pi/4,pi/2].
+    #[arg(long, value_name = "Q1,Q2", value_parser = parse_qd, allow_hyphen_values = true)]
+    qd: Option<[f64; 2]>,
 }
 
 impl Source {
+    /// The configuration: preset, file, `--set`, then the flags; validated.
     fn load(&self) -> anyhow::Result<Config> {
-        match &self.config {
-            Some(path) => Ok(Setup::load(path)?.config().clone()),
-            None => Ok(self.preset.unwrap_or_default().config()),
+        let base = self.preset.unwrap_or_default().config();
+        let mut cfg = match &self.config {
+            Some(path) => Config::load_over(&base, path, &self.set)?,
+            None => Config::parse_over(&base, "", &self.set)?,
+        };
+        if self.coulomb {
+            cfg.plant.coulomb = true;
         }
+        if self.no_coulomb {
+            cfg.plant.coulomb = false;
+        }
+        if let Some([q1, q2]) = self.qd {
+            cfg.controller.setpoint = Vector::<2>::new(q1, q2);
+        }
+        let setup = Setup::new(cfg);
+        let setup = match &self.config {
+            Some(path) => setup.map_err(|e| e.in_file(path))?,
+            None => setup?,
+        };
+        Ok(setup.config().clone())
     }
 }
 
@@ -114,31 +178,32 @@ struct CheckArgs {
     #[arg(long, value_enum, default_value_t = Grid::Default)]
     grid: Grid,
     /// Grid points per joint over [0, 2 pi) for the bounds of M and C.
-    #[arg(long, default_value_t = 181)]
+    #[arg(long, value_name = "N", default_value_t = 181, value_parser = parse_points, allow_hyphen_values = true)]
     points: usize,
 }
 
 #[derive(Debug, Args)]
 struct DesignArgs {
-    /// Configuration to start from (its arm, setpoint, sampling period, start position
-    /// `[simulation] initial_q` and saturation) [default: preset paper].
-    #[arg(long, value_name = "FILE.toml")]
-    config: Option<PathBuf>,
-    /// Wanted settling time to 0.01 rad of the nominal move [s], verified by simulation.
-    #[arg(long, value_name = "S", conflicts_with = "stiffness")]
+    /// The configuration to design for: its arm, setpoint, sampling period, start position
+    /// `[simulation] initial_q` and saturation.
+    #[command(flatten)]
+    source: Source,
+    /// Wanted settling time to 0.01 rad of the nominal move [s], verified by simulation on the
+    /// arm as configured (with its Coulomb friction unless --no-coulomb).
+    #[arg(long, value_name = "S", conflicts_with = "stiffness", value_parser = parse_positive, allow_hyphen_values = true)]
     settle: Option<f64>,
     /// Wanted stiffness Kp + Ki per joint [N m/rad] [default: 155,155 as in the paper].
-    #[arg(long, value_name = "K1,K2", value_parser = parse_pair)]
+    #[arg(long, value_name = "K1,K2", value_parser = parse_pair, allow_hyphen_values = true)]
     stiffness: Option<[f64; 2]>,
     /// Torque limits per joint [N m]: the stiffness is capped so that the nominal move's first
     /// torque stays within them (the proof assumes no clamping, so none is configured).
-    #[arg(long, value_name = "T1,T2", value_parser = parse_pair)]
+    #[arg(long, value_name = "T1,T2", value_parser = parse_pair, allow_hyphen_values = true)]
     torque_limit: Option<[f64; 2]>,
-    /// Damping ratio of the fast mode.
-    #[arg(long, default_value_t = 1.0)]
+    /// Damping ratio of the fast mode [1].
+    #[arg(long, value_name = "ZETA", default_value_t = 1.0, value_parser = parse_positive, allow_hyphen_values = true)]
     damping: f64,
-    /// lambda as a fraction of the largest value (20) allows.
-    #[arg(long, default_value_t = 0.9)]
+    /// lambda as a fraction of the largest value (20) allows [1], in (0, 1).
+    #[arg(long, value_name = "F", default_value_t = 0.9, value_parser = parse_fraction, allow_hyphen_values = true)]
     lambda_fraction: f64,
     /// Write the TOML to this file instead of stdout.
     #[arg(long, value_name = "FILE.toml")]
@@ -148,81 +213,171 @@ struct DesignArgs {
 /// Which gains a Monte Carlo run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum McGains {
-    /// Designed by `ofpid gains design --settle S` (see `--settle`).
+    /// Designed as `ofpid gains design --settle S` does for the configuration (see `--settle`).
     Designed,
-    /// The paper's preset (Ki = diag(150, 15)).
+    /// The paper's gains (Ki = diag(150, 15)) with the configuration's setpoint.
     Paper,
-    /// The paper's other reading (Kp = diag(150, 15)).
+    /// The paper's other reading (Kp = diag(150, 15)) with the configuration's setpoint.
     PaperKp150,
-    /// The `[controller]` of `--config`.
+    /// The `[controller]` of the configuration (preset, `--config`, `--set`).
     Config,
+}
+
+impl McGains {
+    fn name(self) -> String {
+        self.to_possible_value()
+            .map_or_else(String::new, |v| v.get_name().to_string())
+    }
 }
 
 #[derive(Debug, Args)]
 struct MonteCarloArgs {
+    /// The arm (and, with `--gains config`, the gains) to run.
+    #[command(flatten)]
+    source: Source,
     /// Gains to test.
     #[arg(long, value_enum, default_value_t = McGains::Designed)]
     gains: McGains,
-    /// Configuration file for `--gains config` (its arm too).
-    #[arg(long, value_name = "FILE.toml")]
-    config: Option<PathBuf>,
     /// Settling target of the designed gains [s].
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, value_name = "S", default_value_t = 3.0, value_parser = parse_positive, allow_hyphen_values = true)]
     settle: f64,
     /// Number of random initial states.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, value_name = "N", default_value_t = 200, value_parser = parse_runs, allow_hyphen_values = true)]
     runs: usize,
-    /// Seed of the initial states.
-    #[arg(long, default_value_t = 1)]
+    /// Seed of the initial states (run i uses its own seed from this and i).
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = parse_seed, allow_hyphen_values = true)]
     seed: u64,
     /// Largest initial speed per joint [rad/s].
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, value_name = "V", default_value_t = 10.0, value_parser = parse_non_negative, allow_hyphen_values = true)]
     max_speed: f64,
     /// Simulated horizon per run [s].
-    #[arg(long, default_value_t = 120.0)]
+    #[arg(long, value_name = "S", default_value_t = 120.0, value_parser = parse_positive, allow_hyphen_values = true)]
     horizon: f64,
-    /// RK4 substep [s] (no Coulomb friction: the dynamics are smooth).
-    #[arg(long, default_value_t = 1e-3)]
+    /// RK4 substep [s].
+    #[arg(long, value_name = "S", default_value_t = 1e-3, value_parser = parse_positive, allow_hyphen_values = true)]
     substep: f64,
     /// Convergence tolerance on |q - q_d| [rad].
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, value_name = "RAD", default_value_t = 1e-3, value_parser = parse_positive, allow_hyphen_values = true)]
     tol: f64,
-    /// Keep the arm's Coulomb friction (the proof leaves it out).
-    #[arg(long)]
-    coulomb: bool,
+    /// Run only shard K of N (K = 0..N-1): the runs i with i mod N = K. Needs --jsonl.
+    #[arg(
+        long,
+        value_name = "K/N",
+        requires = "jsonl",
+        allow_hyphen_values = true
+    )]
+    shard: Option<Shard>,
+    /// Write every run as a JSON line to FILE (`-`: stdout, the report then goes to stderr).
+    #[arg(long, value_name = "FILE")]
+    jsonl: Option<PathBuf>,
     /// Exit with an error unless every run converges.
     #[arg(long)]
     require_all: bool,
 }
 
 #[derive(Debug, Args)]
+struct MergeArgs {
+    /// The parts, written by `ofpid gains montecarlo --shard K/N --jsonl FILE` (`-`: stdin).
+    #[arg(value_name = "PART.jsonl", required = true)]
+    parts: Vec<PathBuf>,
+    /// Also write the merged runs as one JSON-lines file (shard 0/1), `-` for stdout.
+    #[arg(long, value_name = "FILE")]
+    jsonl: Option<PathBuf>,
+    /// Exit with an error unless every run converged.
+    #[arg(long)]
+    require_all: bool,
+}
+
+#[derive(Debug, Args)]
 struct TradeoffArgs {
-    /// Configuration to start from (arm, setpoint, start, sampling period) [default: preset paper].
-    #[arg(long, value_name = "FILE.toml")]
-    config: Option<PathBuf>,
+    /// The configuration to start from (arm, setpoint, start, sampling period).
+    #[command(flatten)]
+    source: Source,
     /// Joint-1 stiffnesses Kp + Ki to try [N m/rad] (joint 2 keeps 155 or what (24) forces).
     #[arg(
         long,
+        value_name = "K,...",
         value_delimiter = ',',
-        default_value = "155,500,1000,1500,2000,2500,3000"
+        default_value = "155,500,1000,1500,2000,2500,3000",
+        value_parser = parse_positive,
+        allow_hyphen_values = true
     )]
     stiffness: Vec<f64>,
     /// Simulated time per case [s].
-    #[arg(long, default_value_t = 120.0)]
+    #[arg(long, value_name = "S", default_value_t = 120.0, value_parser = parse_positive, allow_hyphen_values = true)]
     duration: f64,
-    /// RK4 substep [s] (default: the configuration's).
-    #[arg(long)]
+    /// RK4 substep [s] [default: `[simulation] substep` of the configuration].
+    #[arg(long, value_name = "S", value_parser = parse_positive, allow_hyphen_values = true)]
     substep: Option<f64>,
+}
+
+fn parse_number(s: &str) -> Result<f64, String> {
+    s.trim()
+        .parse::<f64>()
+        .map_err(|_| format!("{s:?} is not a number"))
+}
+
+fn parse_positive(s: &str) -> Result<f64, String> {
+    let x = parse_number(s)?;
+    if x.is_finite() && x > 0.0 {
+        Ok(x)
+    } else {
+        Err(format!("must be a finite number > 0, got {s}"))
+    }
+}
+
+fn parse_non_negative(s: &str) -> Result<f64, String> {
+    let x = parse_number(s)?;
+    if x.is_finite() && x >= 0.0 {
+        Ok(x)
+    } else {
+        Err(format!("must be a finite number >= 0, got {s}"))
+    }
+}
+
+fn parse_fraction(s: &str) -> Result<f64, String> {
+    let x = parse_number(s)?;
+    if x > 0.0 && x < 1.0 {
+        Ok(x)
+    } else {
+        Err(format!(
+            "must be a number strictly between 0 and 1, got {s}"
+        ))
+    }
+}
+
+fn parse_runs(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => Err(format!("must be a whole number > 0, got {s}")),
+    }
+}
+
+fn parse_points(s: &str) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(n) if n >= 2 => Ok(n),
+        _ => Err(format!("must be a whole number >= 2, got {s}")),
+    }
+}
+
+fn parse_seed(s: &str) -> Result<u64, String> {
+    s.trim()
+        .parse::<u64>()
+        .map_err(|_| format!("must be a whole number from 0 to {}, got {s}", u64::MAX))
 }
 
 fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     let v: Vec<f64> = s
         .split(',')
-        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("{x:?}: {e}")))
+        .map(|x| {
+            x.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("{x:?} is not a number"))
+        })
         .collect::<Result<_, _>>()?;
     match v[..] {
         [a, b] if a.is_finite() && b.is_finite() && a > 0.0 && b > 0.0 => Ok([a, b]),
-        _ => Err(format!("want two positive numbers A,B, got {s:?}")),
+        _ => Err(format!("want two finite numbers > 0 as A,B, got {s}")),
     }
 }
 
@@ -241,6 +396,7 @@ pub fn run(args: &GainsArgs) -> anyhow::Result<ExitCode> {
         }),
         GainsCommand::Design(a) => design(a).map(|()| ExitCode::SUCCESS),
         GainsCommand::Montecarlo(a) => montecarlo(a).map(|()| ExitCode::SUCCESS),
+        GainsCommand::Merge(a) => merge(a).map(|()| ExitCode::SUCCESS),
         GainsCommand::Tradeoff(a) => tradeoff(a).map(|()| ExitCode::SUCCESS),
     }
 }
@@ -455,19 +611,13 @@ fn wishes_of(base: &Config) -> Wishes<2> {
 }
 
 fn design(a: &DesignArgs) -> anyhow::Result<()> {
-    let base = match &a.config {
-        Some(p) => Setup::load(p)?.config().clone(),
-        None => Preset::Paper.config(),
-    };
+    let base = a.source.load()?;
     let arm = arm_of(&base.plant)?;
     let mut w = wishes_of(&base);
     w.torque_limit = a.torque_limit.map(|t| Vector::<2>::new(t[0], t[1]));
     w.damping_ratio = a.damping;
     w.lambda_fraction = a.lambda_fraction;
     let text = if let Some(settle) = a.settle {
-        if !(settle.is_finite() && settle > 0.0) {
-            bail!("--settle: must be finite and > 0, got {settle}");
-        }
         let spinner = ProgressBar::new_spinner();
         spinner.set_message("designing: grid search for Kp, simulating the nominal move");
         spinner.enable_steady_tick(std::time::Duration::from_millis(120));
@@ -476,22 +626,28 @@ fn design(a: &DesignArgs) -> anyhow::Result<()> {
         let r = r.context("design")?;
         let m = &r.sim.metrics;
         let sim = r.settle.map(|t| (t, [m.peak_torque[0], m.peak_torque[1]]));
-        if !matches!(r.settle, Some(t) if t <= settle * 1.02) {
+        if !matches!(r.settle, Some(t) if t <= settle) {
             let got = r.settle.map_or_else(
                 || {
                     format!(
-                        "not within the simulated {} s",
+                        "does not settle to 0.01 rad within the simulated {} s",
                         r.sim.trace.samples.last().map_or(0.0, |x| x.t)
                     )
                 },
-                |t| format!("{t:.2} s"),
+                |t| format!("settles to 0.01 rad in {t:.2} s"),
             );
             let why = if r.design.stiffness_by.contains(&Binding::TorqueLimit) {
-                " because the torque limit caps the stiffness (see `ofpid gains tradeoff`)"
+                "; the torque limit caps the stiffness (see `ofpid gains tradeoff`)"
+            } else if base.plant.coulomb {
+                "; the arm has Coulomb friction, which the designer's estimate leaves out \
+(--no-coulomb for the model of the proof, or ask for a shorter --settle)"
             } else {
                 ""
             };
-            eprintln!("warning: settling to 0.01 rad: {got}, target {settle} s missed{why}");
+            eprintln!(
+                "warning: --settle {settle} missed: the simulated nominal move {got}{why}. \
+The gains are certified all the same."
+            );
         }
         design_toml(&base, &r.design, sim)
     } else {
@@ -509,28 +665,138 @@ fn design(a: &DesignArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
-    if a.runs == 0 {
-        bail!("--runs: must be > 0");
+/// What a Monte Carlo study runs, as its JSON-lines parts record it: two parts merge only if
+/// this and the [`MonteCarloSpec`] are equal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct McStudy {
+    /// `--gains`: designed, paper, paper-kp150 or config.
+    gains: String,
+    /// `--settle` of the designed gains [s]; `null` for the others.
+    settle: Option<f64>,
+    /// The gains and setpoint run.
+    controller: RegulatorConfig<2>,
+    /// The arm.
+    plant: ArmParams,
+}
+
+/// The first lines of the report: the gains and the settings.
+fn mc_header(study: &McStudy, spec: &MonteCarloSpec) -> String {
+    let k = &study.controller;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "ofpid gains montecarlo: {} gains Kp = [{:.3}, {:.3}], Ki = [{:.3}, {:.3}], Kd = [{:.3}, {:.3}], A = [{:.2}, {:.2}], B = [{:.2}, {:.2}], lambda = {:.5}",
+        study.gains, k.kp[0], k.kp[1], k.ki[0], k.ki[1], k.kd[0], k.kd[1], k.a[0], k.a[1], k.b[0], k.b[1], k.lambda
+    );
+    let _ = writeln!(
+        s,
+        "  {} runs, q0 uniform on [-pi, pi)^2, q0' uniform on [-{m}, {m}]^2 rad/s, seed {}, horizon {} s, substep {} s, q_d = [{:.4}, {:.4}] rad, Coulomb friction {}",
+        spec.runs,
+        spec.seed,
+        spec.horizon,
+        spec.substep,
+        k.setpoint[0],
+        k.setpoint[1],
+        if study.plant.coulomb { "on" } else { "off" },
+        m = spec.max_speed
+    );
+    if study.plant.coulomb {
+        let _ = writeln!(
+            s,
+            "note: the proof leaves out Coulomb friction; with it a joint can stick short of q_d (--no-coulomb for the proof's model)"
+        );
     }
-    let base = match &a.config {
-        Some(p) => Setup::load(p)?.config().clone(),
-        None => Preset::Paper.config(),
+    s
+}
+
+/// The summary of a whole study: the same for one run and for merged parts.
+fn mc_summary(mc: &MonteCarlo<2>) -> String {
+    let spec = &mc.spec;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "montecarlo: runs={} converged={} tol={} horizon={} peak_torque={:.1}",
+        spec.runs, mc.converged, spec.tol, spec.horizon, mc.peak_torque
+    );
+    if let Some(r) = mc.slowest_run() {
+        let s0 = &r.result;
+        let _ = writeln!(
+            s,
+            "slowest converged: run {}, settles to {} rad at t = {:.2} s from q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s",
+            r.index,
+            spec.tol,
+            s0.settle.unwrap_or(f64::NAN),
+            s0.initial.q[0],
+            s0.initial.q[1],
+            s0.initial.dq[0],
+            s0.initial.dq[1]
+        );
+    }
+    for r in mc.failures().take(10) {
+        let x = &r.result;
+        let _ = writeln!(
+            s,
+            "not converged: run {}, q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s, |dq| = {:.4} rad at t = {:.1} s",
+            r.index, x.initial.q[0], x.initial.q[1], x.initial.dq[0], x.initial.dq[1], x.final_error, x.stopped_at
+        );
+    }
+    s
+}
+
+fn require_all(mc: &MonteCarlo<2>) -> anyhow::Result<()> {
+    let spec = &mc.spec;
+    if !mc.all_converged() {
+        bail!(
+            "{} of {} runs did not converge to {} rad within {} s",
+            spec.runs - mc.converged,
+            spec.runs,
+            spec.tol,
+            spec.horizon
+        );
+    }
+    Ok(())
+}
+
+/// Writes a part to `path` (`-`: stdout).
+fn write_jsonl(
+    path: &Path,
+    study: &McStudy,
+    spec: &MonteCarloSpec,
+    shard: Shard,
+    runs: &[studies::MonteCarloRun<2>],
+) -> anyhow::Result<()> {
+    let r = if path == Path::new("-") {
+        shards::write_part(std::io::stdout().lock(), study, spec, shard, runs)
+    } else {
+        let file = std::fs::File::create(path)
+            .with_context(|| format!("{}: cannot create", path.display()))?;
+        shards::write_part(std::io::BufWriter::new(file), study, spec, shard, runs)
     };
-    let params = ArmParams {
-        coulomb: a.coulomb,
-        ..base.plant
+    r.with_context(|| format!("{}: cannot write", path.display()))
+}
+
+/// Prints the report to stdout, or to stderr when the JSON lines go to stdout.
+fn report(to_stderr: bool, text: &str) {
+    if to_stderr {
+        eprint!("{text}");
+    } else {
+        print!("{text}");
+        let _ = std::io::stdout().flush();
+    }
+}
+
+fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
+    let base = a.source.load()?;
+    let arm = arm_of(&base.plant)?;
+    let setpoint = |mut c: RegulatorConfig<2>| {
+        c.setpoint = base.controller.setpoint;
+        c
     };
-    let arm = arm_of(&params)?;
     let cfg = match a.gains {
-        McGains::Paper => RegulatorConfig::paper(),
-        McGains::PaperKp150 => RegulatorConfig::paper_kp150(),
-        McGains::Config => {
-            if a.config.is_none() {
-                bail!("--gains config needs --config FILE");
-            }
-            base.controller
-        }
+        McGains::Paper => setpoint(RegulatorConfig::paper()),
+        McGains::PaperKp150 => setpoint(RegulatorConfig::paper_kp150()),
+        McGains::Config => base.controller,
         McGains::Designed => {
             let w = wishes_of(&base);
             let r = bounds::design_for_settling(&arm, &w, a.settle, &base.simulation, 91)
@@ -538,20 +804,12 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
             r.design.config
         }
     };
-    let k = &cfg;
-    println!(
-        "ofpid gains montecarlo: {:?} gains Kp = [{:.3}, {:.3}], Ki = [{:.3}, {:.3}], Kd = [{:.3}, {:.3}], A = [{:.2}, {:.2}], B = [{:.2}, {:.2}], lambda = {:.5}",
-        a.gains, k.kp[0], k.kp[1], k.ki[0], k.ki[1], k.kd[0], k.kd[1], k.a[0], k.a[1], k.b[0], k.b[1], k.lambda
-    );
-    println!(
-        "  {} runs, q0 uniform on [-pi, pi)^2, q0' uniform on [-{m}, {m}]^2 rad/s, seed {}, horizon {} s, substep {} s, Coulomb friction {}",
-        a.runs,
-        a.seed,
-        a.horizon,
-        a.substep,
-        if a.coulomb { "on" } else { "off" },
-        m = a.max_speed
-    );
+    let study = McStudy {
+        gains: a.gains.name(),
+        settle: (a.gains == McGains::Designed).then_some(a.settle),
+        controller: cfg,
+        plant: base.plant,
+    };
     let spec = MonteCarloSpec {
         runs: a.runs,
         seed: a.seed,
@@ -560,55 +818,82 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
         substep: a.substep,
         tol: a.tol,
     };
-    let bar = ProgressBar::new(a.runs as u64);
+    let shard = a.shard.unwrap_or(Shard::WHOLE);
+    let to_stderr = a.jsonl.as_deref() == Some(Path::new("-"));
+    report(to_stderr, &mc_header(&study, &spec));
+    let indices = shard.indices(a.runs);
+    let bar = ProgressBar::new(indices.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mc = studies::monte_carlo(&cfg, &arm, &spec, &|| bar.inc(1));
+    let runs = studies::monte_carlo_runs(&cfg, &arm, &spec, indices, &|| bar.inc(1));
     bar.finish_and_clear();
-    let mc = mc.map_err(|e| anyhow::anyhow!("{e}"))?;
-    let converged = mc.converged;
-    println!(
-        "montecarlo: runs={} converged={} tol={} horizon={} peak_torque={:.1}",
-        a.runs, converged, a.tol, a.horizon, mc.peak_torque
-    );
-    if let Some(s) = mc.slowest_run().map(|r| &r.result) {
-        println!(
-            "slowest converged: settles to {} rad at t = {:.2} s from q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s",
-            a.tol,
-            s.settle.unwrap_or(f64::NAN),
-            s.initial.q[0],
-            s.initial.q[1],
-            s.initial.dq[0],
-            s.initial.dq[1]
-        );
+    let runs = runs.map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let Some(path) = &a.jsonl {
+        write_jsonl(path, &study, &spec, shard, &runs)?;
     }
-    for r in mc.failures().map(|r| &r.result).take(10) {
-        println!(
-            "not converged: q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s, |dq| = {:.4} rad at t = {:.1} s",
-            r.initial.q[0], r.initial.q[1], r.initial.dq[0], r.initial.dq[1], r.final_error, r.stopped_at
+    if a.shard.is_some() {
+        let converged = runs.iter().filter(|r| r.result.converged).count();
+        report(
+            to_stderr,
+            &format!(
+                "montecarlo shard {shard}: runs={} converged={converged} of the study's {} runs; wrote {}: combine the parts with `ofpid gains merge`\n",
+                runs.len(),
+                a.runs,
+                a.jsonl.as_deref().unwrap_or(Path::new("-")).display()
+            ),
         );
+        if a.require_all && converged < runs.len() {
+            bail!(
+                "{} of {} runs of shard {shard} did not converge to {} rad within {} s",
+                runs.len() - converged,
+                runs.len(),
+                a.tol,
+                a.horizon
+            );
+        }
+        return Ok(());
     }
-    if a.require_all && converged < a.runs {
-        bail!(
-            "{} of {} runs did not converge to {} rad within {} s",
-            a.runs - converged,
-            a.runs,
-            a.tol,
-            a.horizon
-        );
+    let mc = MonteCarlo::from_runs(spec, runs);
+    report(to_stderr, &mc_summary(&mc));
+    if a.require_all {
+        require_all(&mc)?;
+    }
+    Ok(())
+}
+
+fn merge(a: &MergeArgs) -> anyhow::Result<()> {
+    let mut parts: Vec<Part<McStudy, 2>> = Vec::new();
+    for path in &a.parts {
+        let name = path.display().to_string();
+        let part = if path == Path::new("-") {
+            shards::read_part(&name, std::io::stdin().lock())?
+        } else {
+            let file = std::fs::File::open(path).with_context(|| format!("{name}: cannot open"))?;
+            shards::read_part(&name, BufReader::new(file))?
+        };
+        parts.push(part);
+    }
+    let n = parts.len();
+    let (study, mc) = shards::merge(parts)?;
+    let to_stderr = a.jsonl.as_deref() == Some(Path::new("-"));
+    if let Some(path) = &a.jsonl {
+        write_jsonl(path, &study, &mc.spec, Shard::WHOLE, &mc.runs)?;
+    }
+    eprintln!("merged {n} parts of {} runs", mc.spec.runs);
+    report(to_stderr, &mc_header(&study, &mc.spec));
+    report(to_stderr, &mc_summary(&mc));
+    if a.require_all {
+        require_all(&mc)?;
     }
     Ok(())
 }
 
 fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
-    let base = match &a.config {
-        Some(p) => Setup::load(p)?.config().clone(),
-        None => Preset::Paper.config(),
-    };
-    if a.stiffness.is_empty() || a.stiffness.iter().any(|k| !(k.is_finite() && *k > 0.0)) {
-        bail!("--stiffness: want positive numbers, got {:?}", a.stiffness);
+    let base = a.source.load()?;
+    if a.stiffness.is_empty() {
+        bail!("--stiffness: want at least one stiffness");
     }
     let arm = arm_of(&base.plant)?;
     let w0 = wishes_of(&base);
