@@ -678,3 +678,88 @@ fn the_figures_of_docs_gains_md_are_what_the_commands_beside_them_print() {
         assert_cell(cells[3], &[Some(field("peak_torque="))], cmd);
     }
 }
+
+/// The first number after `prefix` in `text`.
+fn after(text: &str, prefix: &str) -> String {
+    let rest = text
+        .split(prefix)
+        .nth(1)
+        .unwrap_or_else(|| panic!("{prefix:?} not in {text}"));
+    tokens(rest).into_iter().next().unwrap()
+}
+
+#[test]
+fn the_check_figures_of_docs_gains_md_are_what_gains_check_prints() {
+    let dir = scratch_dir("gains-docs-check");
+    let doc = std::fs::read_to_string(root().join("docs/gains.md")).unwrap();
+    let finding = section(&doc, "## Finding for the paper's own example");
+    let paper = run_doc(shown(finding, "ofpid gains check --preset paper"), &dir, 1);
+    let kp150 = run_doc("ofpid gains check --preset paper-kp150", &dir, 1);
+    assert!(finding.contains("`--preset paper-kp150`"));
+
+    // the bounds paragraph: (document prefix, output prefix)
+    for (d, o) in [
+        ("`lambda_m(M) = ", "lambda_m(M) = "),
+        ("`lambda_M(M) = ", "lambda_M(M) = "),
+        ("closed\nform: ", "kg m^2 ["),
+        ("`C_M = ", "C_M = "),
+        ("`D = diag(", "D = diag("),
+        ("`b = ", "b = "),
+        ("`kappa = ", "kappa = "),
+        ("`max s' = ", "max s' = "),
+        ("`c0 = ", "lambda_M(M) max s' = "),
+        ("`lambda < ", "allows lambda < "),
+    ] {
+        let shown = after(finding, d);
+        let actual: f64 = after(&paper, o).parse().unwrap();
+        assert!(
+            shows(&shown, actual),
+            "{d}: the document shows {shown}, check prints {actual}"
+        );
+    }
+
+    // the table: each condition for both presets
+    let check_row = |out: &str, name: &str| -> (f64, f64, bool, Vec<f64>) {
+        let l = out
+            .lines()
+            .find(|l| l.starts_with(name) && l[name.len()..].starts_with("  "))
+            .unwrap_or_else(|| panic!("{name} in {out}"));
+        let n = numbers(&l[name.len()..]);
+        let at = l
+            .split("worst at dq = ")
+            .nth(1)
+            .map(numbers)
+            .unwrap_or_default();
+        (n[0], n[1], l.contains("holds"), at)
+    };
+    for (doc_name, name) in [
+        ("(20)", "(20)"),
+        ("(21)", "(21)"),
+        ("(22) factor 4", "(22)"),
+        ("(22) factor 2", "(22) factor 2"),
+        ("(23) with 1/4", "(23)"),
+        ("(23) with 1/2", "(23) with 1/2"),
+        ("(24)", "(24)"),
+    ] {
+        let line = finding
+            .lines()
+            .find(|l| l.starts_with(&format!("| {doc_name} ")))
+            .unwrap_or_else(|| panic!("no row {doc_name}"));
+        let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
+        for (cell, out) in [(cells[1], &paper), (cells[2], &kp150)] {
+            let (lhs, rhs, holds, at) = check_row(out, name);
+            let what = format!("{doc_name} in {cell:?}");
+            assert_eq!(cell.contains("holds"), holds, "{what}");
+            assert_eq!(cell.contains("fails"), !holds, "{what}");
+            let mut want = vec![Some(lhs)];
+            if name.starts_with("(23)") || name.starts_with("(24)") {
+                want.extend(at.iter().map(|x| Some(*x)));
+            } else {
+                want.push(Some(rhs));
+            }
+            let n = tokens(&cell.replace('*', "")).len().min(want.len());
+            assert!(n > 0 || cell == "**fails**", "{what}: no figures");
+            assert_cell(cell, &want[..n], &what);
+        }
+    }
+}
