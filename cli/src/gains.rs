@@ -24,6 +24,7 @@
 
 use crate::preset::Preset;
 use crate::simulate::parse_qd;
+use crate::source::ConfigArgs;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -34,7 +35,7 @@ use ofpid_gains::{
     SampledBounds, Wishes,
 };
 use ofpid_plant::{ArmParams, TwoLinkArm};
-use ofpid_setup::{Config, Setting, Setup};
+use ofpid_setup::Config;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::io::{BufReader, Write};
@@ -95,16 +96,9 @@ with --require-all if a run did not converge; 2 on a bad flag.";
 /// Where the gains and the arm come from: as for `ofpid simulate`.
 #[derive(Debug, Args)]
 struct Source {
-    /// Built-in configuration to start from (a `--config` file changes it) [default: paper].
-    #[arg(long, value_enum)]
-    preset: Option<Preset>,
-    /// Configuration file: the settings it names change the preset (see `ofpid preset paper`
-    /// for every setting).
-    #[arg(long, value_name = "FILE.toml")]
-    config: Option<PathBuf>,
-    /// Change one setting after the file, e.g. `--set controller.lambda=0.01` (repeatable).
-    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
-    set: Vec<Setting>,
+    /// `--preset` [default: paper], `--config`, `--set`.
+    #[command(flatten)]
+    source: ConfigArgs,
     /// Keep the arm's Coulomb friction [default: `[plant] coulomb` of the configuration; the
     /// presets have it].
     #[arg(long, overrides_with = "no_coulomb")]
@@ -121,11 +115,7 @@ struct Source {
 impl Source {
     /// The configuration: preset, file, `--set`, then the flags; validated.
     fn load(&self) -> anyhow::Result<Config> {
-        let base = self.preset.unwrap_or_default().config();
-        let mut cfg = match &self.config {
-            Some(path) => Config::load_over(&base, path, &self.set)?,
-            None => Config::parse_over(&base, "", &self.set)?,
-        };
+        let mut cfg = self.source.config(Preset::Paper)?;
         if self.coulomb {
             cfg.plant.coulomb = true;
         }
@@ -135,12 +125,7 @@ impl Source {
         if let Some([q1, q2]) = self.qd {
             cfg.controller.setpoint = Vector::<2>::new(q1, q2);
         }
-        let setup = Setup::new(cfg);
-        let setup = match &self.config {
-            Some(path) => setup.map_err(|e| e.in_file(path))?,
-            None => setup?,
-        };
-        Ok(setup.config().clone())
+        Ok(self.source.resolve(cfg)?.config().clone())
     }
 }
 

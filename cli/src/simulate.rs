@@ -98,6 +98,8 @@ struct Case {
 #[derive(Debug)]
 struct CaseResult {
     name: &'static str,
+    /// measurement noise amplitude (rad)
+    noise: f64,
     metrics: Metrics<2>,
     /// samples run (all of them unless interrupted)
     samples: u64,
@@ -300,6 +302,7 @@ fn run_case(
     }
     Ok(CaseResult {
         name: case.name,
+        noise: case.noise,
         metrics: acc.finish(),
         samples: k,
         last_t,
@@ -409,13 +412,13 @@ fn output_target(
     Ok(Target::parse(Path::new(&text.replace("{case}", case))))
 }
 
-/// A settling time in the table: `never` if the last sample is outside the band, `late` if
-/// the error entered the band only in the last tenth of the run (too short a stay to call it
-/// settled).
-fn settling(t: Option<f64>, duration: f64) -> String {
+/// A settling time in the table: `never` if the last sample is outside the band; with
+/// measurement noise, `late` if the error entered the band only in the last tenth of the run
+/// (noise drops into a band of its own size by chance: too short a stay to call it settled).
+fn settling(t: Option<f64>, duration: f64, noisy: bool) -> String {
     match t {
         None => "never".into(),
-        Some(t) if t > 0.9 * duration => "late".into(),
+        Some(t) if noisy && t > 0.9 * duration => "late".into(),
         Some(t) => format!("{t:.3}"),
     }
 }
@@ -444,8 +447,8 @@ fn write_table(w: &mut dyn Write, results: &[CaseResult], duration: f64) -> std:
                 j + 1,
                 m.peak_torque[j],
                 m.overshoot[j],
-                settling(m.settling_10mrad[j], ran),
-                settling(m.settling_1mrad[j], ran),
+                settling(m.settling_10mrad[j], ran, r.noise > 0.0),
+                settling(m.settling_1mrad[j], ran, r.noise > 0.0),
                 m.final_error[j],
                 m.iae[j]
             )?;
