@@ -1,18 +1,84 @@
-//! PNG figures in the style of the paper: Fig. 1 (the potential `S` and the saturated
-//! function `s`) and Figs. 2-4 (position errors and input torques over time).
+//! Figures in the style of the paper, as PNG or SVG (chosen by the file's extension):
+//! Fig. 1 (the potential `S` and the saturated function `s`), one run of the closed loop
+//! (position errors with tolerance bands and settling times, torques with their limits, the
+//! velocity estimate and the saturated integral, `|q - q_d|` on a log scale), and the
+//! overlays of `ofpid plot` (see [`crate::plot_csv`]).
 //!
 //! Text uses DejaVu Sans embedded in the binary (crate `dejavu`), so no system font is needed.
+//! A curve never leaves a fixed axis range silently: where it does, it is drawn dashed along
+//! the edge and the panel's caption says when.
 
-use anyhow::anyhow;
-use ofpid_core::Saturation;
-use ofpid_plant::Trace;
+use anyhow::{anyhow, bail};
+use ofpid_core::{RegulatorConfig, Saturation, Vector};
+use ofpid_plant::{Metrics, Trace};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 use std::sync::Once;
 
 const FONT: &str = "sans-serif";
-const JOINT_COLOURS: [RGBColor; 2] = [RGBColor(0, 90, 200), RGBColor(210, 60, 30)];
+/// One colour per joint (or per file in `ofpid plot`).
+pub const COLOURS: [RGBColor; 6] = [
+    RGBColor(0, 90, 200),
+    RGBColor(210, 60, 30),
+    RGBColor(20, 140, 60),
+    RGBColor(140, 60, 170),
+    RGBColor(200, 140, 0),
+    RGBColor(60, 60, 60),
+];
+const GREY: RGBColor = RGBColor(110, 110, 110);
+/// Width of every figure (px).
+pub const WIDTH: u32 = 1400;
+const TITLE_H: u32 = 110;
+const ROW_BIG: u32 = 360;
+const ROW_SMALL: u32 = 280;
+/// Points per curve and pixel column budget: longer curves are reduced to the first, lowest,
+/// highest and last point of each of this many time buckets (an envelope: noise bands and
+/// peaks survive).
+const BUCKETS: usize = 2000;
+/// Tolerance bands of the error panels (rad), those of [`Metrics`]'s settling times.
+const TOLERANCES: [f64; 2] = [0.01, 0.001];
+/// Half height of the zoomed error panel (rad).
+const ZOOM: f64 = 0.02;
+/// A run longer than this (s) gets the log-|error| panel.
+pub const LONG_RUN: f64 = 4.0;
+
+/// What part of a run [`run`] shows.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SpanOptions {
+    /// End of the plotted time span (s); `None`: the whole run.
+    pub span: Option<f64>,
+    /// Length of the early window (s), drawn beside the error and torque panels when the span
+    /// is more than twice as long; 0: never.
+    pub early: f64,
+}
+
+impl Default for SpanOptions {
+    /// The whole run, with a 2 s early window (the paper's figures show 2 s).
+    fn default() -> Self {
+        Self {
+            span: None,
+            early: 2.0,
+        }
+    }
+}
+
+impl SpanOptions {
+    /// Refuses a span or an early window that is not finite and positive (0 allowed for
+    /// `early`).
+    pub fn check(&self) -> anyhow::Result<()> {
+        if let Some(s) = self.span {
+            if !(s.is_finite() && s > 0.0) {
+                bail!("--plot-span {s}: must be finite and > 0");
+            }
+        }
+        if !(self.early.is_finite() && self.early >= 0.0) {
+            bail!("--plot-early {}: must be finite and >= 0", self.early);
+        }
+        Ok(())
+    }
+}
 
 fn register_font() {
     static ONCE: Once = Once::new();
@@ -22,209 +88,1016 @@ fn register_font() {
     });
 }
 
-fn err<E: std::fmt::Display>(path: &Path) -> impl Fn(E) -> anyhow::Error + '_ {
-    move |e| anyhow!("{}: cannot draw: {e}", path.display())
+fn s<E: std::fmt::Display>(e: E) -> String {
+    e.to_string()
 }
 
-/// Fig. 1: `S(x)` (left) and `s(x)` (right) over `x` in [-2, 2] rad with the given `beta`
-/// and `delta`, for `alpha` = 0.5 (solid black) and 1.5 (dashed black) as in the paper,
-/// and for the controller's own `alpha` (blue) if it is another one.
-pub fn saturation(path: &Path, alpha: f64, beta: f64, delta: f64) -> anyhow::Result<()> {
-    let mut alphas = vec![0.5, 1.5];
-    if !alphas.contains(&alpha) {
-        alphas.push(alpha);
+/// Something to draw on a canvas of any backend.
+pub trait Figure {
+    /// Canvas size (px).
+    fn size(&self) -> (u32, u32);
+    /// Draws on `root` (already white).
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+}
+
+/// Output formats, by file extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Format {
+    Png,
+    Svg,
+}
+
+fn format_of(path: &Path) -> anyhow::Result<Format> {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("png") => Ok(Format::Png),
+        Some("svg") => Ok(Format::Svg),
+        _ => bail!(
+            "{}: unknown plot format: the file name must end in .png or .svg",
+            path.display()
+        ),
     }
+}
+
+/// Draws `fig` into `path`: SVG for `.svg`, PNG for `.png`, an error otherwise.
+pub fn render(path: &Path, fig: &impl Figure) -> anyhow::Result<()> {
+    let format = format_of(path)?;
     register_font();
-    let root = BitMapBackend::new(path, (1200, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(err(path))?;
-    let title = format!("Saturated function, beta = {beta}, delta = {delta}");
-    let root = root.titled(&title, (FONT, 24)).map_err(err(path))?;
-    let panels = root.split_evenly((1, 2));
-    let sats: Vec<(f64, Saturation)> = alphas
-        .iter()
-        .map(|&a| Saturation::new(a, beta, delta).map(|s| (a, s)))
-        .collect::<Result<_, _>>()?;
-    let xs: Vec<f64> = (0..=800).map(|i| -2.0 + 4.0 * i as f64 / 800.0).collect();
-    type Curve = fn(&Saturation, f64) -> f64;
-    let curves: [(&str, &str, Curve); 2] = [
-        ("(a) potential S(x)", "S(x)", |s, x| s.potential(x)),
-        ("(b) derivative s(x)", "s(x)", |s, x| s.s(x)),
-    ];
-    for (area, (caption, ylabel, f)) in panels.iter().zip(curves) {
-        let series: Vec<(f64, Vec<(f64, f64)>)> = sats
-            .iter()
-            .map(|(a, s)| (*a, xs.iter().map(|&x| (x, f(s, x))).collect()))
-            .collect();
-        let (lo, hi) = bounds(series.iter().flat_map(|(_, pts)| pts.iter().map(|p| p.1)));
-        let mut chart = ChartBuilder::on(area)
-            .caption(caption, (FONT, 20))
-            .margin(15)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(-2.0..2.0, lo..hi)
-            .map_err(err(path))?;
-        chart
-            .configure_mesh()
-            .x_desc("x [rad]")
-            .y_desc(ylabel)
-            .y_label_formatter(&tick)
-            .label_style((FONT, 15))
-            .draw()
-            .map_err(err(path))?;
-        for (k, (a, pts)) in series.into_iter().enumerate() {
-            let dashed = k == 1;
-            let colour = if k < 2 { BLACK } else { JOINT_COLOURS[0] };
-            let style = colour.stroke_width(2);
-            let anno = if dashed {
-                chart
-                    .draw_series(DashedLineSeries::new(pts, 8, 6, style))
-                    .map_err(err(path))?
-            } else {
-                chart
-                    .draw_series(LineSeries::new(pts, style))
-                    .map_err(err(path))?
-            };
-            let label = if k < 2 {
-                format!("alpha = {a}")
-            } else {
-                format!("alpha = {a} (controller)")
-            };
-            // Legend sample: two segments, touching for solid lines, apart for dashed ones.
-            let gap = if dashed { 6 } else { 0 };
-            anno.label(label).legend(move |(x, y)| {
-                EmptyElement::at((x, y))
-                    + PathElement::new(vec![(0, 0), (9, 0)], style)
-                    + PathElement::new(vec![(9 + gap, 0), (24, 0)], style)
-            });
+    let cannot_draw = |e: String| anyhow!("{}: cannot draw: {e}", path.display());
+    let cannot_write = |e: std::io::Error| anyhow!("{}: cannot write: {e}", path.display());
+    match format {
+        Format::Png => {
+            // Opening the file first gives a plain reason (no such directory, permission).
+            std::fs::File::create(path).map_err(cannot_write)?;
+            let root = BitMapBackend::new(path, fig.size()).into_drawing_area();
+            root.fill(&WHITE).map_err(s).map_err(cannot_draw)?;
+            fig.draw(&root).map_err(cannot_draw)?;
+            root.present().map_err(s).map_err(cannot_draw)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font((FONT, 15))
-            .draw()
-            .map_err(err(path))?;
+        Format::Svg => {
+            let mut text = String::new();
+            {
+                let root = SVGBackend::with_string(&mut text, fig.size()).into_drawing_area();
+                root.fill(&WHITE).map_err(s).map_err(cannot_draw)?;
+                fig.draw(&root).map_err(cannot_draw)?;
+                root.present().map_err(s).map_err(cannot_draw)?;
+            }
+            std::fs::write(path, text).map_err(cannot_write)?;
+        }
     }
-    root.present().map_err(err(path))?;
     Ok(())
 }
 
-/// Figs. 2-4: position errors `q - q_d` (top), the same within ±0.02 rad (middle) and the
-/// commanded torques (bottom) of one run over `[0, span]` s.
-pub fn run(path: &Path, title: &str, trace: &Trace<2>, span: f64) -> anyhow::Result<()> {
-    register_font();
-    let root = BitMapBackend::new(path, (1000, 1250)).into_drawing_area();
-    root.fill(&WHITE).map_err(err(path))?;
-    let root = root.titled(title, (FONT, 24)).map_err(err(path))?;
-    let samples: Vec<_> = trace
-        .samples
+// ---------------------------------------------------------------------------------------
+// Panels: curves over time, with bands, markers and shaded intervals.
+
+/// Line pattern.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dash {
+    /// Continuous.
+    Solid,
+    /// Long dashes.
+    Dashed,
+    /// Short dashes.
+    Dotted,
+}
+
+impl Dash {
+    fn pattern(self) -> Option<(u32, u32)> {
+        match self {
+            Dash::Solid => None,
+            Dash::Dashed => Some((10, 6)),
+            Dash::Dotted => Some((3, 4)),
+        }
+    }
+}
+
+/// One curve of a panel.
+#[derive(Debug, Clone)]
+pub struct Curve {
+    /// Legend entry (none if `None`).
+    pub label: Option<String>,
+    /// Colour.
+    pub colour: RGBColor,
+    /// Pattern.
+    pub dash: Dash,
+    /// Stroke width (px).
+    pub width: u32,
+    /// Points `(t, y)` in time order.
+    pub pts: Vec<(f64, f64)>,
+}
+
+/// A horizontal reference line.
+#[derive(Debug, Clone)]
+pub struct HLine {
+    /// Value.
+    pub y: f64,
+    /// Colour.
+    pub colour: RGBColor,
+    /// Pattern.
+    pub dash: Dash,
+    /// Legend entry.
+    pub label: Option<String>,
+    /// Widen an automatic y range to show it (otherwise drawn only if in range).
+    pub expand: bool,
+}
+
+/// A vertical marker at time `t`.
+#[derive(Debug, Clone)]
+pub struct VLine {
+    /// Time (s).
+    pub t: f64,
+    /// Colour.
+    pub colour: RGBColor,
+    /// Pattern.
+    pub dash: Dash,
+}
+
+/// Y axis range.
+#[derive(Debug, Clone, Copy)]
+pub enum YRange {
+    /// All values (and the lines that ask for it), with a margin.
+    Auto,
+    /// Fixed; what leaves it is drawn dashed at the edge and named in the caption.
+    Fixed(f64, f64),
+}
+
+/// Everything one time panel shows.
+#[derive(Debug, Clone)]
+pub struct Panel {
+    /// Caption above the panel.
+    pub caption: String,
+    /// Y axis description, with units.
+    pub ylabel: String,
+    /// X axis description, with units.
+    pub xlabel: String,
+    /// Time range (s).
+    pub x: (f64, f64),
+    /// Y range.
+    pub y: YRange,
+    /// Curves.
+    pub curves: Vec<Curve>,
+    /// Horizontal lines.
+    pub hlines: Vec<HLine>,
+    /// Vertical markers.
+    pub vlines: Vec<VLine>,
+    /// Shaded time intervals `(t0, t1, colour)`, full height.
+    pub shades: Vec<(f64, f64, RGBColor)>,
+    /// Legend entries for the shades and markers: `(label, colour, kind)`.
+    pub extra_legend: Vec<(String, RGBColor, LegendKind)>,
+    /// The y values are log10 of the quantity: ticks read `1e-3`.
+    pub log10: bool,
+    /// Where the legend goes.
+    pub legend: SeriesLabelPosition,
+}
+
+/// Legend sample of an entry that is not a curve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LegendKind {
+    /// A line with this pattern.
+    Line(Dash),
+    /// A filled box (a shaded region).
+    Box,
+}
+
+impl Panel {
+    /// An empty panel over `x` with automatic y range.
+    pub fn new(caption: impl Into<String>, ylabel: impl Into<String>, x: (f64, f64)) -> Self {
+        Self {
+            caption: caption.into(),
+            ylabel: ylabel.into(),
+            xlabel: "Time [s]".into(),
+            x,
+            y: YRange::Auto,
+            curves: Vec::new(),
+            hlines: Vec::new(),
+            vlines: Vec::new(),
+            shades: Vec::new(),
+            extra_legend: Vec::new(),
+            log10: false,
+            legend: SeriesLabelPosition::LowerRight,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    Below,
+    Inside,
+    Above,
+}
+
+/// Runs of consecutive points on the same side of a range.
+type Runs = Vec<(Side, Vec<(f64, f64)>)>;
+
+/// Splits `pts` into runs inside `[lo, hi]` and runs above or below it.
+fn split_by_range(pts: &[(f64, f64)], lo: f64, hi: f64) -> Runs {
+    let mut runs: Runs = Vec::new();
+    for &p in pts {
+        if p.1.is_nan() {
+            continue; // NaN: a gap
+        }
+        let side = if p.1 < lo {
+            Side::Below
+        } else if p.1 > hi {
+            Side::Above
+        } else {
+            Side::Inside
+        };
+        match runs.last_mut() {
+            Some((s, run)) if *s == side => run.push(p),
+            _ => runs.push((side, vec![p])),
+        }
+    }
+    runs
+}
+
+/// Merges intervals closer than `gap`.
+fn merge(mut v: Vec<(f64, f64)>, gap: f64) -> Vec<(f64, f64)> {
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut out: Vec<(f64, f64)> = Vec::new();
+    for (a, b) in v {
+        match out.last_mut() {
+            Some(last) if a - last.1 <= gap => last.1 = last.1.max(b),
+            _ => out.push((a, b)),
+        }
+    }
+    out
+}
+
+/// `"0.1-0.4 s"`, or `"at 0.1 s"` for an instant.
+fn interval(a: f64, b: f64) -> String {
+    if b - a < 1e-12 {
+        format!("at {} s", num3(a))
+    } else {
+        format!("{}-{} s", num3(a), num3(b))
+    }
+}
+
+/// A number with at most 3 significant decimals, no trailing zeros.
+pub fn num3(x: f64) -> String {
+    tick(&((x * 1000.0).round() / 1000.0))
+}
+
+/// Draws one time panel.
+pub fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    p: &Panel,
+) -> Result<(), String> {
+    let (x0, x1) = (p.x.0, if p.x.1 > p.x.0 { p.x.1 } else { p.x.0 + 1e-3 });
+    let (lo, hi) = match p.y {
+        YRange::Fixed(lo, hi) => (lo, hi),
+        YRange::Auto => bounds(
+            p.curves
+                .iter()
+                .flat_map(|c| c.pts.iter().map(|q| q.1))
+                .chain(p.hlines.iter().filter(|h| h.expand).map(|h| h.y)),
+        ),
+    };
+    // What leaves a fixed range, per curve label: the caption names it.
+    let mut off_scale: Vec<String> = Vec::new();
+    let split: Vec<Runs> = p
+        .curves
         .iter()
-        .take_while(|s| s.t <= span + 1e-12)
+        .map(|c| split_by_range(&c.pts, lo, hi))
         .collect();
-    let t_end = samples.last().map_or(span, |s| s.t).max(1e-3);
-    let (top, rest) = root.split_vertically(400);
-    let (middle, bottom) = rest.split_vertically(400);
-    let errors: [Vec<(f64, f64)>; 2] =
-        [0, 1].map(|j| samples.iter().map(|s| (s.t, s.error()[j])).collect());
-    let torques: [Vec<(f64, f64)>; 2] =
-        [0, 1].map(|j| samples.iter().map(|s| (s.t, s.tau[j])).collect());
-    panel(
-        &top,
-        path,
-        "Position errors",
-        "Position error [rad]",
-        t_end,
-        None,
-        &errors,
-    )?;
-    let zoom = Some((-0.02, 0.02));
-    panel(
-        &middle,
-        path,
-        "Position errors, zoomed",
-        "Position error [rad]",
-        t_end,
-        zoom,
-        &errors,
-    )?;
-    panel(
-        &bottom,
-        path,
-        "Input torques",
-        "Input torque [N m]",
-        t_end,
-        None,
-        &torques,
-    )?;
-    root.present().map_err(err(path))?;
-    Ok(())
-}
-
-fn panel(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    path: &Path,
-    caption: &str,
-    ylabel: &str,
-    t_end: f64,
-    y_range: Option<(f64, f64)>,
-    series: &[Vec<(f64, f64)>; 2],
-) -> anyhow::Result<()> {
-    let (lo, hi) =
-        y_range.unwrap_or_else(|| bounds(series.iter().flat_map(|s| s.iter().map(|p| p.1))));
+    for (c, runs) in p.curves.iter().zip(&split) {
+        for side in [Side::Above, Side::Below] {
+            let iv: Vec<(f64, f64)> = runs
+                .iter()
+                .filter(|r| r.0 == side)
+                .map(|r| (r.1[0].0, r.1[r.1.len() - 1].0))
+                .collect();
+            let iv = merge(iv, (x1 - x0) * 0.01);
+            if iv.is_empty() {
+                continue;
+            }
+            let mut text = format!(
+                "{} {} {}",
+                c.label.as_deref().unwrap_or("a curve"),
+                if side == Side::Above {
+                    "above"
+                } else {
+                    "below"
+                },
+                if p.log10 {
+                    format!("1e{}", tick(&if side == Side::Above { hi } else { lo }))
+                } else {
+                    tick(&if side == Side::Above { hi } else { lo })
+                }
+            );
+            let shown: Vec<String> = iv.iter().take(3).map(|&(a, b)| interval(a, b)).collect();
+            text.push_str(&format!(" {}", shown.join(", ")));
+            if iv.len() > 3 {
+                text.push_str(&format!(" and {} more times", iv.len() - 3));
+            }
+            off_scale.push(text);
+        }
+    }
+    let caption = if off_scale.is_empty() {
+        p.caption.clone()
+    } else {
+        format!(
+            "{} | off scale (dashed at the edge): {}",
+            p.caption,
+            off_scale.join("; ")
+        )
+    };
+    let caption_size = if caption.chars().count() > 110 {
+        15
+    } else {
+        18
+    };
     let mut chart = ChartBuilder::on(area)
-        .caption(caption, (FONT, 20))
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..t_end, lo..hi)
-        .map_err(err(path))?;
+        .caption(&caption, (FONT, caption_size))
+        .margin(12)
+        .margin_right(22)
+        .x_label_area_size(42)
+        .y_label_area_size(72)
+        .build_cartesian_2d(x0..x1, lo..hi)
+        .map_err(s)?;
+    let log10 = p.log10;
+    let y_fmt = move |v: &f64| {
+        if log10 {
+            if (v - v.round()).abs() < 1e-9 {
+                format!("1e{}", v.round() as i64)
+            } else {
+                format!("{:.1e}", 10f64.powf(*v))
+            }
+        } else {
+            tick(v)
+        }
+    };
     chart
         .configure_mesh()
-        .x_desc("Time [s]")
-        .y_desc(ylabel)
-        .y_label_formatter(&tick)
+        .x_desc(&p.xlabel)
+        .y_desc(&p.ylabel)
+        .x_label_formatter(&tick)
+        .y_label_formatter(&y_fmt)
+        .light_line_style(RGBColor(235, 235, 235))
         .label_style((FONT, 15))
+        .axis_desc_style((FONT, 16))
         .draw()
-        .map_err(err(path))?;
-    for (j, pts) in series.iter().enumerate() {
-        let colour = JOINT_COLOURS[j];
-        let style = colour.stroke_width(2);
-        // Points outside the y range are left out (the line breaks there) rather than
-        // drawn along the border.
-        let inside = |p: &&(f64, f64)| p.1 >= lo && p.1 <= hi;
-        let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
-        for p in pts {
-            match (inside(&p), runs.last_mut()) {
-                (false, _) => runs.push(Vec::new()),
-                (true, Some(run)) => run.push(*p),
-                (true, None) => runs.push(vec![*p]),
+        .map_err(s)?;
+    for &(a, b, colour) in &p.shades {
+        let (a, b) = (a.max(x0), b.min(x1));
+        if b >= a {
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(a, lo), (b.max(a + (x1 - x0) * 0.002), hi)],
+                    colour.mix(0.13).filled(),
+                )))
+                .map_err(s)?;
+        }
+    }
+    let draw_line = |chart: &mut ChartContext<'_, DB, _>,
+                     pts: Vec<(f64, f64)>,
+                     style: ShapeStyle,
+                     dash: Dash|
+     -> Result<(), String> {
+        match dash.pattern() {
+            None => chart.draw_series(LineSeries::new(pts, style)).map(|_| ()),
+            Some((on, off)) => chart
+                .draw_series(DashedLineSeries::new(pts, on, off, style))
+                .map(|_| ()),
+        }
+        .map_err(s)
+    };
+    for h in &p.hlines {
+        if h.y >= lo && h.y <= hi {
+            let style = h.colour.stroke_width(1);
+            draw_line(&mut chart, vec![(x0, h.y), (x1, h.y)], style, h.dash)?;
+        }
+    }
+    for v in &p.vlines {
+        if v.t >= x0 && v.t <= x1 {
+            let style = v.colour.stroke_width(2);
+            draw_line(&mut chart, vec![(v.t, lo), (v.t, hi)], style, v.dash)?;
+        }
+    }
+    for (c, runs) in p.curves.iter().zip(split) {
+        let style = c.colour.stroke_width(c.width);
+        for (side, run) in runs {
+            match side {
+                Side::Inside => draw_line(&mut chart, run, style, c.dash)?,
+                Side::Above | Side::Below => {
+                    let edge = if side == Side::Above { hi } else { lo };
+                    let pinned = run.iter().map(|q| (q.0, edge)).collect();
+                    draw_line(&mut chart, pinned, c.colour.stroke_width(3), Dash::Dashed)?;
+                }
             }
         }
-        runs.retain(|r| !r.is_empty());
-        for (k, run) in runs.into_iter().enumerate() {
-            let anno = chart
-                .draw_series(LineSeries::new(run, style))
-                .map_err(err(path))?;
-            if k == 0 {
-                anno.label(format!("Link {}", j + 1))
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], style));
+    }
+    // Legend: one invisible series per entry carries its sample.
+    let mut entries: Vec<(String, ShapeStyle, LegendKind)> = p
+        .curves
+        .iter()
+        .filter_map(|c| {
+            c.label.clone().map(|l| {
+                (
+                    l,
+                    c.colour.stroke_width(c.width.max(2)),
+                    LegendKind::Line(c.dash),
+                )
+            })
+        })
+        .collect();
+    for h in &p.hlines {
+        if let Some(l) = &h.label {
+            entries.push((
+                l.clone(),
+                h.colour.stroke_width(1),
+                LegendKind::Line(h.dash),
+            ));
+        }
+    }
+    for (l, colour, kind) in &p.extra_legend {
+        entries.push((l.clone(), colour.stroke_width(2), *kind));
+    }
+    if entries.is_empty() {
+        return Ok(());
+    }
+    for (label, style, kind) in entries {
+        let anno = chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+            .map_err(s)?;
+        match kind {
+            LegendKind::Line(dash) => {
+                let segs: [(i32, i32); 4] = match dash {
+                    Dash::Solid => [(0, 6), (6, 12), (12, 18), (18, 24)],
+                    Dash::Dashed => [(0, 10), (15, 24), (15, 24), (15, 24)],
+                    Dash::Dotted => [(0, 3), (7, 10), (14, 17), (21, 24)],
+                };
+                anno.label(label).legend(move |(x, y)| {
+                    let seg = |(a, b): (i32, i32)| PathElement::new(vec![(a, 0), (b, 0)], style);
+                    EmptyElement::at((x, y))
+                        + seg(segs[0])
+                        + seg(segs[1])
+                        + seg(segs[2])
+                        + seg(segs[3])
+                });
+            }
+            LegendKind::Box => {
+                let fill = style.color.mix(0.25).filled();
+                anno.label(label)
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 24, y + 6)], fill));
             }
         }
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.8))
+        .position(p.legend.clone())
+        .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
-        .label_font((FONT, 15))
+        .label_font((FONT, 14))
         .draw()
-        .map_err(err(path))?;
+        .map_err(s)?;
     Ok(())
 }
 
+/// Draws the title and sub-title lines centred at the top of `area` (height [`TITLE_H`]).
+fn draw_title<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    lines: &[String],
+) -> Result<(), String> {
+    let (w, _) = area.dim_in_pixel();
+    let centre = |size: u32| {
+        TextStyle::from((FONT, size).into_font()).pos(Pos::new(HPos::Center, VPos::Top))
+    };
+    area.draw(&Text::new(title, (w as i32 / 2, 8), centre(24)))
+        .map_err(s)?;
+    for (k, line) in lines.iter().enumerate() {
+        area.draw(&Text::new(
+            line.as_str(),
+            (w as i32 / 2, 42 + 21 * k as i32),
+            centre(15),
+        ))
+        .map_err(s)?;
+    }
+    Ok(())
+}
+
+/// Reduces time-ordered points to an envelope of `buckets` buckets over `[t0, t1]` (first,
+/// lowest, highest and last point of each, in time order); points outside are dropped. Short
+/// curves are kept whole.
+pub fn envelope(
+    pts: impl Iterator<Item = (f64, f64)>,
+    t0: f64,
+    t1: f64,
+    buckets: usize,
+) -> Vec<(f64, f64)> {
+    let all: Vec<(f64, f64)> = pts
+        .filter(|p| p.0 >= t0 - 1e-12 && p.0 <= t1 + 1e-12)
+        .collect();
+    if all.len() <= 4 * buckets || t1 <= t0 {
+        return all;
+    }
+    let width = (t1 - t0) / buckets as f64;
+    let mut out = Vec::with_capacity(4 * buckets);
+    let mut k = 0;
+    while k < all.len() {
+        let b = ((all[k].0 - t0) / width).floor();
+        let mut end = k;
+        while end < all.len() && ((all[end].0 - t0) / width).floor() == b {
+            end += 1;
+        }
+        let bucket = &all[k..end];
+        let (mut imin, mut imax) = (0, 0);
+        for (i, p) in bucket.iter().enumerate() {
+            if p.1 < bucket[imin].1 {
+                imin = i;
+            }
+            if p.1 > bucket[imax].1 {
+                imax = i;
+            }
+        }
+        let mut idx = vec![0, imin, imax, bucket.len() - 1];
+        idx.sort_unstable();
+        idx.dedup();
+        out.extend(idx.into_iter().map(|i| bucket[i]));
+        k = end;
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------
+// Figs. 2-4: one run.
+
+fn vec2(v: &Vector<2>) -> String {
+    format!("[{}, {}]", tick(&v[0]), tick(&v[1]))
+}
+
+/// The gains line(s) of a run's title.
+pub fn gains_lines(c: &RegulatorConfig<2>) -> Vec<String> {
+    let mut second = format!(
+        "lambda = {} 1/s, alpha = {}, beta = {} rad, delta = {} rad, T = {} ms",
+        tick(&c.lambda),
+        tick(&c.alpha),
+        tick(&c.beta),
+        tick(&c.delta),
+        tick(&(c.sample_period * 1e3))
+    );
+    if let Some(l) = &c.torque_limit {
+        second.push_str(&format!(", torque limit {} N m", vec2(l)));
+    }
+    second.push_str(&format!(", q_d = {} rad", vec2(&c.setpoint)));
+    vec![
+        format!(
+            "Kp = {} N m/rad, Ki = {} N m/rad, Kd = {} N m s/rad, A = {} 1/s, B = {} 1/s",
+            vec2(&c.kp),
+            vec2(&c.ki),
+            vec2(&c.kd),
+            vec2(&c.a),
+            vec2(&c.b)
+        ),
+        second,
+    ]
+}
+
+fn settling_line(m: &Metrics<2>) -> String {
+    let ts = |t: Option<f64>| t.map_or("never".to_string(), |t| format!("{} s", num3(t)));
+    format!(
+        "Settling time t_s (|q - q_d| stays below 0.01 / 0.001 rad): link 1 {} / {}, link 2 {} / {}; peak |tau| {} N m",
+        ts(m.settling_10mrad[0]),
+        ts(m.settling_1mrad[0]),
+        ts(m.settling_10mrad[1]),
+        ts(m.settling_1mrad[1]),
+        vec2(&m.peak_torque.map(|x| (x * 10.0).round() / 10.0)),
+    )
+}
+
+/// Figs. 2-4 and more for one run: see [`run`].
+#[derive(Debug)]
+pub struct RunFigure {
+    title: String,
+    lines: Vec<String>,
+    /// error panels, full span and early window
+    errors: Panel,
+    errors_early: Option<Panel>,
+    zoom: Panel,
+    log: Option<Panel>,
+    torques: Panel,
+    torques_early: Option<Panel>,
+    velocity: Panel,
+    integral: Panel,
+}
+
+impl RunFigure {
+    /// Builds the panels of one run.
+    pub fn new(
+        title: &str,
+        trace: &Trace<2>,
+        cfg: &RegulatorConfig<2>,
+        metrics: &Metrics<2>,
+        opts: &SpanOptions,
+    ) -> anyhow::Result<Self> {
+        opts.check()?;
+        let samples = &trace.samples;
+        let (Some(first), Some(last)) = (samples.first(), samples.last()) else {
+            bail!("the trace is empty: nothing to plot");
+        };
+        let t0 = first.t;
+        let t_end = opts
+            .span
+            .map_or(last.t, |s| (t0 + s).min(last.t))
+            .max(t0 + 1e-3);
+        let x = (t0, t_end);
+        let early =
+            (opts.early > 0.0 && t_end - t0 > 2.0 * opts.early).then_some((t0, t0 + opts.early));
+        let beta = cfg.beta;
+        let series = |f: &dyn Fn(&ofpid_plant::Sample<2>) -> f64, (a, b): (f64, f64)| {
+            envelope(samples.iter().map(|x| (x.t, f(x))), a, b, BUCKETS)
+        };
+        // |q - q_d| >= beta: where s is flat (saturated), per joint.
+        let mut saturated: [Vec<(f64, f64)>; 2] = [Vec::new(), Vec::new()];
+        for (j, saturated) in saturated.iter_mut().enumerate() {
+            let mut start: Option<f64> = None;
+            let mut prev = t0;
+            for x in samples.iter().take_while(|x| x.t <= t_end + 1e-12) {
+                let out = x.error()[j].abs() >= beta;
+                match (out, start) {
+                    (true, None) => start = Some(x.t),
+                    (false, Some(a)) => {
+                        saturated.push((a, prev));
+                        start = None;
+                    }
+                    _ => {}
+                }
+                prev = x.t;
+            }
+            if let Some(a) = start {
+                saturated.push((a, prev));
+            }
+        }
+        let any_saturated = saturated.iter().any(|v| !v.is_empty());
+        let link = |j: usize| format!("link {}", j + 1);
+
+        let error_panel = |caption: String, range: (f64, f64), y: YRange, legend: bool| {
+            let mut p = Panel::new(caption, "Position error q - q_d [rad]", range);
+            p.y = y;
+            for (j, &colour) in COLOURS[..2].iter().enumerate() {
+                p.curves.push(Curve {
+                    label: Some(link(j)),
+                    colour,
+                    dash: Dash::Solid,
+                    width: 2,
+                    pts: series(&|x| x.error()[j], range),
+                });
+            }
+            for (k, tol) in TOLERANCES.into_iter().enumerate() {
+                let dash = if k == 0 { Dash::Dashed } else { Dash::Dotted };
+                for sign in [1.0, -1.0] {
+                    p.hlines.push(HLine {
+                        y: sign * tol,
+                        colour: GREY,
+                        dash,
+                        label: (legend && sign > 0.0).then(|| format!("±{tol} rad")),
+                        expand: false,
+                    });
+                }
+            }
+            for j in 0..2 {
+                for (k, ts) in [metrics.settling_10mrad[j], metrics.settling_1mrad[j]]
+                    .into_iter()
+                    .enumerate()
+                {
+                    if let Some(t) = ts {
+                        p.vlines.push(VLine {
+                            t,
+                            colour: COLOURS[j],
+                            dash: if k == 0 { Dash::Dashed } else { Dash::Dotted },
+                        });
+                    }
+                }
+                for &(a, b) in &saturated[j] {
+                    p.shades.push((a, b, COLOURS[j]));
+                }
+            }
+            if legend {
+                p.extra_legend
+                    .push(("t_s, 0.01 rad".into(), GREY, LegendKind::Line(Dash::Dashed)));
+                p.extra_legend.push((
+                    "t_s, 0.001 rad".into(),
+                    GREY,
+                    LegendKind::Line(Dash::Dotted),
+                ));
+                if any_saturated {
+                    p.extra_legend.push((
+                        format!("|q - q_d| >= beta = {} rad (s flat)", tick(&beta)),
+                        GREY,
+                        LegendKind::Box,
+                    ));
+                }
+            }
+            p
+        };
+        let span_text = |(a, b): (f64, f64)| format!("{}-{} s", num3(a), num3(b));
+        let errors = error_panel(
+            format!("Position errors, {}", span_text(x)),
+            x,
+            YRange::Auto,
+            true,
+        );
+        let errors_early =
+            early.map(|e| error_panel(format!("First {}", span_text(e)), e, YRange::Auto, false));
+        let zoom = error_panel(
+            format!("Position errors within ±{ZOOM} rad, {}", span_text(x)),
+            x,
+            YRange::Fixed(-ZOOM, ZOOM),
+            false,
+        );
+        let log = (t_end - t0 > LONG_RUN).then(|| {
+            let mut p = Panel::new(
+                format!("|q - q_d| on a log scale, {}", span_text(x)),
+                "|q - q_d| [rad], log scale",
+                x,
+            );
+            let pts: [Vec<(f64, f64)>; 2] =
+                [0, 1].map(|j| series(&|s| s.error()[j].abs().max(1e-300).log10(), x));
+            let (dlo, dhi) = bounds(pts.iter().flatten().map(|p| p.1));
+            let hi = dhi.ceil().max(-2.0);
+            let lo = dlo.floor().max(hi - 9.0).min(-3.0);
+            p.y = YRange::Fixed(lo, hi);
+            for (j, pts) in pts.into_iter().enumerate() {
+                p.curves.push(Curve {
+                    label: Some(link(j)),
+                    colour: COLOURS[j],
+                    dash: Dash::Solid,
+                    width: 1,
+                    pts,
+                });
+            }
+            for (k, tol) in TOLERANCES.into_iter().enumerate() {
+                p.hlines.push(HLine {
+                    y: tol.log10(),
+                    colour: GREY,
+                    dash: if k == 0 { Dash::Dashed } else { Dash::Dotted },
+                    label: None,
+                    expand: false,
+                });
+            }
+            for v in &errors.vlines {
+                p.vlines.push(v.clone());
+            }
+            p.log10 = true;
+            p.legend = SeriesLabelPosition::UpperRight;
+            p
+        });
+        let differs = samples
+            .iter()
+            .any(|x| (x.tau - x.tau_applied).abs().max() > 1e-9);
+        let torque_panel = |caption: String, range: (f64, f64), legend: bool| {
+            let mut p = Panel::new(caption, "Input torque [N m]", range);
+            for j in 0..2 {
+                p.curves.push(Curve {
+                    label: legend.then(|| format!("tau {} (commanded)", j + 1)),
+                    colour: COLOURS[j],
+                    dash: Dash::Solid,
+                    width: 2,
+                    pts: series(&|x| x.tau[j], range),
+                });
+                if differs {
+                    p.curves.push(Curve {
+                        label: legend.then(|| format!("tau {} applied", j + 1)),
+                        colour: COLOURS[j],
+                        dash: Dash::Dashed,
+                        width: 1,
+                        pts: series(&|x| x.tau_applied[j], range),
+                    });
+                }
+                if let Some(l) = &cfg.torque_limit {
+                    for sign in [1.0, -1.0] {
+                        p.hlines.push(HLine {
+                            y: sign * l[j],
+                            colour: COLOURS[j],
+                            dash: Dash::Dotted,
+                            label: (legend && sign > 0.0)
+                                .then(|| format!("±limit {} = {} N m", j + 1, tick(&l[j]))),
+                            expand: true,
+                        });
+                    }
+                }
+            }
+            p.legend = SeriesLabelPosition::UpperRight;
+            p
+        };
+        let torques = torque_panel(format!("Input torques, {}", span_text(x)), x, true);
+        let torques_early =
+            early.map(|e| torque_panel(format!("First {}", span_text(e)), e, false));
+        let mut velocity = Panel::new(
+            format!("Velocity estimate v and true velocity q', {}", span_text(x)),
+            "Velocity [rad/s]",
+            x,
+        );
+        let mut integral = Panel::new(
+            format!("Saturated integral, {}", span_text(x)),
+            "Integral of lambda s(q - q_d) [rad s]",
+            x,
+        );
+        for (j, &colour) in COLOURS[..2].iter().enumerate() {
+            velocity.curves.push(Curve {
+                label: Some(format!("v {}", j + 1)),
+                colour,
+                dash: Dash::Solid,
+                width: 1,
+                pts: series(&|s| s.v[j], x),
+            });
+            velocity.curves.push(Curve {
+                label: Some(format!("q'{} (true)", j + 1)),
+                colour: COLOURS[j],
+                dash: Dash::Dashed,
+                width: 1,
+                pts: series(&|s| s.dq[j], x),
+            });
+            integral.curves.push(Curve {
+                label: Some(link(j)),
+                colour: COLOURS[j],
+                dash: Dash::Solid,
+                width: 2,
+                pts: series(&|s| s.integral[j], x),
+            });
+        }
+        velocity.legend = SeriesLabelPosition::UpperRight;
+        let mut lines = gains_lines(cfg);
+        lines.push(settling_line(metrics));
+        Ok(Self {
+            title: title.to_string(),
+            lines,
+            errors,
+            errors_early,
+            zoom,
+            log,
+            torques,
+            torques_early,
+            velocity,
+            integral,
+        })
+    }
+}
+
+/// Splits a row in two, left part 2/3 of the width, if `right` is given.
+fn row<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    left: &Panel,
+    right: Option<&Panel>,
+) -> Result<(), String> {
+    match right {
+        None => draw_panel(area, left),
+        Some(r) => {
+            let (a, b) = area.split_horizontally(WIDTH * 2 / 3);
+            draw_panel(&a, left)?;
+            draw_panel(&b, r)
+        }
+    }
+}
+
+impl Figure for RunFigure {
+    fn size(&self) -> (u32, u32) {
+        let log = if self.log.is_some() { ROW_SMALL } else { 0 };
+        (WIDTH, TITLE_H + 2 * ROW_BIG + 2 * ROW_SMALL + log)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let (head, rest) = root.split_vertically(TITLE_H);
+        draw_title(&head, &self.title, &self.lines)?;
+        let (a, rest) = rest.split_vertically(ROW_BIG);
+        row(&a, &self.errors, self.errors_early.as_ref())?;
+        let (b, mut rest) = rest.split_vertically(ROW_SMALL);
+        draw_panel(&b, &self.zoom)?;
+        if let Some(log) = &self.log {
+            let (c, r) = rest.split_vertically(ROW_SMALL);
+            draw_panel(&c, log)?;
+            rest = r;
+        }
+        let (d, e) = rest.split_vertically(ROW_BIG);
+        row(&d, &self.torques, self.torques_early.as_ref())?;
+        let (v, i) = e.split_horizontally(WIDTH / 2);
+        draw_panel(&v, &self.velocity)?;
+        draw_panel(&i, &self.integral)
+    }
+}
+
+/// Figs. 2-4 for one run, written to `path` (`.png` or `.svg`): the position errors
+/// `q - q_d` (rad) with the tolerance bands 0.01 and 0.001 rad, the settling times of
+/// `metrics` and the intervals where `|q - q_d| >= beta` shaded; the same within ±0.02 rad;
+/// `|q - q_d|` on a log scale for runs longer than [`LONG_RUN`]; the torques (N m) with the
+/// torque limits; the velocity estimate `v` (rad/s) against the true velocity; and the
+/// saturated integral (rad s). The span is the whole run unless `opts.span` says otherwise,
+/// with an early window beside the error and torque panels for long spans. The gains of
+/// `cfg` are in the title. `trace` may be decimated (any time spacing).
+pub fn run(
+    path: &Path,
+    title: &str,
+    trace: &Trace<2>,
+    cfg: &RegulatorConfig<2>,
+    metrics: &Metrics<2>,
+    opts: &SpanOptions,
+) -> anyhow::Result<()> {
+    let fig = RunFigure::new(title, trace, cfg, metrics, opts)
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    render(path, &fig)
+}
+
+// ---------------------------------------------------------------------------------------
+// Fig. 1.
+
+struct SaturationFigure {
+    beta: f64,
+    delta: f64,
+    sats: Vec<(f64, Saturation)>,
+}
+
+impl Figure for SaturationFigure {
+    fn size(&self) -> (u32, u32) {
+        (1200, 520)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let (beta, delta) = (self.beta, self.delta);
+        let xmax = (2.0 * beta).max(2.0);
+        let title = format!(
+            "Saturated function: s linear for |x| <= delta = {} rad, flat for |x| >= beta = {} rad",
+            tick(&delta),
+            tick(&beta)
+        );
+        let root = root.titled(&title, (FONT, 22)).map_err(s)?;
+        let panels = root.split_evenly((1, 2));
+        let xs: Vec<f64> = (0..=1600)
+            .map(|i| -xmax + 2.0 * xmax * i as f64 / 1600.0)
+            .collect();
+        type F = fn(&Saturation, f64) -> f64;
+        let curves: [(&str, &str, F); 2] = [
+            ("(a) potential S(x)", "S(x) [rad^(alpha+1)]", |s, x| {
+                s.potential(x)
+            }),
+            ("(b) derivative s(x)", "s(x) [rad^alpha]", |s, x| s.s(x)),
+        ];
+        for (area, (caption, ylabel, f)) in panels.iter().zip(curves) {
+            let mut p = Panel::new(caption, ylabel, (-xmax, xmax));
+            for (k, (a, sat)) in self.sats.iter().enumerate() {
+                p.curves.push(Curve {
+                    label: Some(if k < 2 {
+                        format!("alpha = {a}")
+                    } else {
+                        format!("alpha = {a} (controller)")
+                    }),
+                    colour: if k < 2 { BLACK } else { COLOURS[0] },
+                    dash: if k == 1 { Dash::Dashed } else { Dash::Solid },
+                    width: 2,
+                    pts: xs.iter().map(|&x| (x, f(sat, x))).collect(),
+                });
+            }
+            p.shades.push((-xmax, -beta, GREY));
+            p.shades.push((beta, xmax, GREY));
+            p.shades.push((-delta, delta, COLOURS[2]));
+            p.extra_legend
+                .push(("|x| >= beta (s flat)".into(), GREY, LegendKind::Box));
+            p.extra_legend.push((
+                "|x| <= delta (s linear)".into(),
+                COLOURS[2],
+                LegendKind::Box,
+            ));
+            p.legend = if caption.starts_with("(a)") {
+                SeriesLabelPosition::UpperMiddle
+            } else {
+                SeriesLabelPosition::UpperLeft
+            };
+            p.xlabel = "x [rad]".into();
+            draw_panel(area, &p)?;
+        }
+        Ok(())
+    }
+}
+
+/// Fig. 1: `S(x)` (left) and `s(x)` (right) with the given `beta` and `delta`, for `alpha`
+/// = 0.5 (solid black) and 1.5 (dashed black) as in the paper, and for the controller's own
+/// `alpha` (blue) if it is another one; `.png` or `.svg` by the extension of `path`.
+pub fn saturation(path: &Path, alpha: f64, beta: f64, delta: f64) -> anyhow::Result<()> {
+    let mut alphas = vec![0.5, 1.5];
+    if !alphas.contains(&alpha) {
+        alphas.push(alpha);
+    }
+    let sats = alphas
+        .iter()
+        .map(|&a| Saturation::new(a, beta, delta).map(|s| (a, s)))
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    render(path, &SaturationFigure { beta, delta, sats })
+}
+
 /// A tick label with at most 4 decimals, trailing zeros removed, and never "-0".
-fn tick(v: &f64) -> String {
+pub fn tick(v: &f64) -> String {
+    let a = v.abs();
+    if a < 1e-10 {
+        // rounding noise of a tick at zero
+        return "0".to_string();
+    }
+    if !(1e-4..1e6).contains(&a) {
+        return format!("{v:.1e}");
+    }
     let s = format!("{v:.4}");
     let s = s.trim_end_matches('0').trim_end_matches('.');
     if s == "-0" {
@@ -235,7 +1108,7 @@ fn tick(v: &f64) -> String {
 }
 
 /// Axis range covering all values with a 5 % margin (never empty).
-fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
+pub fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| {
@@ -244,6 +1117,6 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     if !lo.is_finite() {
         return (-1.0, 1.0);
     }
-    let pad = ((hi - lo) * 0.05).max(1e-9);
+    let pad = ((hi - lo) * 0.05).max(1e-9 * hi.abs().max(1.0));
     (lo - pad, hi + pad)
 }

@@ -9,7 +9,7 @@
 
 use crate::plot;
 use crate::preset::Preset;
-use anyhow::{bail, Context};
+use anyhow::Context;
 use clap::Args;
 use ofpid_core::Vector;
 use ofpid_plant::{Metrics, SimResult};
@@ -49,15 +49,34 @@ pub struct SimulateArgs {
     /// CSV file of the trace (t,q1,q2,tau1,tau2,...) [default: OUT_DIR/<case>.csv].
     #[arg(long, value_name = "FILE")]
     pub csv: Option<PathBuf>,
-    /// PNG plot of errors and torques [default: OUT_DIR/<case>.png].
-    #[arg(long, value_name = "FILE.png")]
+    /// Plot of errors and torques, PNG or SVG by the extension [default: OUT_DIR/<case>.png].
+    #[arg(long, value_name = "FILE.png|svg")]
     pub plot: Option<PathBuf>,
     /// Output directory.
     #[arg(long, value_name = "DIR", default_value = "out")]
     pub out_dir: PathBuf,
-    /// Time span of the plots [s] (the paper's figures show 2 s).
-    #[arg(long, value_name = "S", default_value_t = 2.0)]
-    pub plot_span: f64,
+    /// Time span of the plots [s] [default: the whole run].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub plot_span: Option<f64>,
+    /// Early window drawn beside the error and torque plots when the span is more than twice
+    /// as long [s] (the paper's figures show 2 s); 0: none.
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 2.0,
+        allow_hyphen_values = true
+    )]
+    pub plot_early: f64,
+}
+
+impl SimulateArgs {
+    /// The span options of the plots.
+    fn plot_options(&self) -> plot::SpanOptions {
+        plot::SpanOptions {
+            span: self.plot_span,
+            early: self.plot_early,
+        }
+    }
 }
 
 /// One run of the job: a name for its files and its noise amplitude (rad).
@@ -120,11 +139,23 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
             several,
         );
         let title = format!("{} (noise amplitude {} rad)", case.name, case.noise);
-        plot::run(&png, &title, &res.trace, args.plot_span)?;
+        let opts = args.plot_options();
+        plot::run(
+            &png,
+            &title,
+            &res.trace,
+            &cfg.controller,
+            &res.metrics,
+            &opts,
+        )?;
         results.push((case, res, csv, png));
     }
     let c = &cfg.controller;
-    let sat_png = args.out_dir.join("saturation.png");
+    let sat_ext = match args.plot.as_deref().and_then(Path::extension) {
+        Some(e) if e.eq_ignore_ascii_case("svg") => "svg",
+        _ => "png",
+    };
+    let sat_png = args.out_dir.join(format!("saturation.{sat_ext}"));
     plot::saturation(&sat_png, c.alpha, c.beta, c.delta)?;
 
     println!(
@@ -165,9 +196,7 @@ fn configure(args: &SimulateArgs) -> anyhow::Result<Setup> {
     if let Some(n) = args.noise {
         cfg.sensor.noise = n;
     }
-    if !(args.plot_span.is_finite() && args.plot_span > 0.0) {
-        bail!("--plot-span {}: must be finite and > 0", args.plot_span);
-    }
+    args.plot_options().check()?;
     let setup = Setup::new(cfg);
     Ok(match &args.config {
         Some(path) => setup.map_err(|e| e.in_file(path))?,
