@@ -30,7 +30,7 @@ pub const COLOURS: [RGBColor; 6] = [
 const GREY: RGBColor = RGBColor(110, 110, 110);
 /// Width of every figure (px).
 pub const WIDTH: u32 = 1400;
-const TITLE_H: u32 = 110;
+const TITLE_H: u32 = 135;
 const ROW_BIG: u32 = 360;
 const ROW_SMALL: u32 = 280;
 /// Points per curve and pixel column budget: longer curves are reduced to the first, lowest,
@@ -580,6 +580,66 @@ fn draw_title<DB: DrawingBackend>(
     Ok(())
 }
 
+/// Draws a one-line key centred at height `y` of `area`: each entry's sample (a line
+/// pattern or a filled box in its colour), then its label; an entry with an empty label
+/// adds its sample to the entry before (e.g. one sample per link, one label).
+fn draw_key<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    y: i32,
+    key: &[(String, RGBColor, LegendKind)],
+) -> Result<(), String> {
+    let font = (FONT, 14).into_font();
+    let style = TextStyle::from(font.clone()).pos(Pos::new(HPos::Left, VPos::Center));
+    // Lay out: samples of 24 px, 4 px apart, label 6 px after, 24 px between entries.
+    // (samples, label, label width)
+    type Item<'a> = (Vec<(RGBColor, LegendKind)>, &'a str, i32);
+    let mut items: Vec<Item<'_>> = Vec::new();
+    for (label, colour, kind) in key {
+        match items.last_mut() {
+            Some(item) if label.is_empty() => item.0.push((*colour, *kind)),
+            _ => items.push((vec![(*colour, *kind)], label, 0)),
+        }
+    }
+    let mut width = 0;
+    for item in &mut items {
+        item.2 = area
+            .estimate_text_size(item.1, &TextStyle::from(font.clone()))
+            .map_err(s)?
+            .0 as i32;
+        width += item.0.len() as i32 * 28 + 6 + item.2 + 24;
+    }
+    let (w, _) = area.dim_in_pixel();
+    let mut x = (w as i32 - width + 24) / 2;
+    for (samples, label, label_w) in items {
+        for (colour, kind) in samples {
+            let st = colour.stroke_width(2);
+            match kind {
+                LegendKind::Box => area
+                    .draw(&Rectangle::new(
+                        [(x, y - 6), (x + 24, y + 6)],
+                        colour.mix(0.25).filled(),
+                    ))
+                    .map_err(s)?,
+                LegendKind::Line(dash) => {
+                    let (on, off) = dash.pattern().unwrap_or((24, 0));
+                    let mut a = 0;
+                    while a < 24 {
+                        let b = (a + on as i32).min(24);
+                        area.draw(&PathElement::new(vec![(x + a, y), (x + b, y)], st))
+                            .map_err(s)?;
+                        a = b + off as i32;
+                    }
+                }
+            }
+            x += 28;
+        }
+        area.draw(&Text::new(label, (x + 2, y), style.clone()))
+            .map_err(s)?;
+        x += 6 + label_w + 24;
+    }
+    Ok(())
+}
+
 /// Reduces time-ordered points to an envelope of `buckets` buckets over `[t0, t1]` (first,
 /// lowest, highest and last point of each, in time order); points outside are dropped. Short
 /// curves are kept whole.
@@ -674,6 +734,8 @@ fn settling_line(m: &Metrics<2>) -> String {
 pub struct RunFigure {
     title: String,
     lines: Vec<String>,
+    /// key of the error panels' lines and shades, drawn under the title
+    key: Vec<(String, RGBColor, LegendKind)>,
     /// error panels, full span and early window
     errors: Panel,
     errors_early: Option<Panel>,
@@ -735,7 +797,7 @@ impl RunFigure {
         let any_saturated = saturated.iter().any(|v| !v.is_empty());
         let link = |j: usize| format!("link {}", j + 1);
 
-        let error_panel = |caption: String, range: (f64, f64), y: YRange, legend: bool| {
+        let error_panel = |caption: String, range: (f64, f64), y: YRange| {
             let mut p = Panel::new(caption, "Position error q - q_d [rad]", range);
             p.y = y;
             for (j, &colour) in COLOURS[..2].iter().enumerate() {
@@ -754,7 +816,7 @@ impl RunFigure {
                         y: sign * tol,
                         colour: GREY,
                         dash,
-                        label: (legend && sign > 0.0).then(|| format!("±{tol} rad")),
+                        label: None,
                         expand: false,
                     });
                 }
@@ -776,22 +838,6 @@ impl RunFigure {
                     p.shades.push((a, b, COLOURS[j]));
                 }
             }
-            if legend {
-                p.extra_legend
-                    .push(("t_s, 0.01 rad".into(), GREY, LegendKind::Line(Dash::Dashed)));
-                p.extra_legend.push((
-                    "t_s, 0.001 rad".into(),
-                    GREY,
-                    LegendKind::Line(Dash::Dotted),
-                ));
-                if any_saturated {
-                    p.extra_legend.push((
-                        format!("|q - q_d| >= beta = {} rad (s flat)", tick(&beta)),
-                        GREY,
-                        LegendKind::Box,
-                    ));
-                }
-            }
             p
         };
         let span_text = |(a, b): (f64, f64)| format!("{}-{} s", num3(a), num3(b));
@@ -799,16 +845,49 @@ impl RunFigure {
             format!("Position errors, {}", span_text(x)),
             x,
             YRange::Auto,
-            true,
         );
         let errors_early =
-            early.map(|e| error_panel(format!("First {}", span_text(e)), e, YRange::Auto, false));
+            early.map(|e| error_panel(format!("First {}", span_text(e)), e, YRange::Auto));
         let zoom = error_panel(
             format!("Position errors within ±{ZOOM} rad, {}", span_text(x)),
             x,
             YRange::Fixed(-ZOOM, ZOOM),
-            false,
         );
+        let mut key = vec![
+            (
+                "±0.01 rad".to_string(),
+                GREY,
+                LegendKind::Line(Dash::Dashed),
+            ),
+            (
+                "±0.001 rad".to_string(),
+                GREY,
+                LegendKind::Line(Dash::Dotted),
+            ),
+            (
+                "t_s (|q - q_d| < 0.01 rad from then on), link 1 / 2".to_string(),
+                COLOURS[0],
+                LegendKind::Line(Dash::Dashed),
+            ),
+            ("".to_string(), COLOURS[1], LegendKind::Line(Dash::Dashed)),
+            (
+                "t_s (< 0.001 rad), link 1 / 2".to_string(),
+                COLOURS[0],
+                LegendKind::Line(Dash::Dotted),
+            ),
+            ("".to_string(), COLOURS[1], LegendKind::Line(Dash::Dotted)),
+        ];
+        if any_saturated {
+            key.push((
+                format!(
+                    "|q - q_d| >= beta = {} rad (s flat), link 1 / 2",
+                    tick(&beta)
+                ),
+                COLOURS[0],
+                LegendKind::Box,
+            ));
+            key.push(("".to_string(), COLOURS[1], LegendKind::Box));
+        }
         let log = (t_end - t0 > LONG_RUN).then(|| {
             let mut p = Panel::new(
                 format!("|q - q_d| on a log scale, {}", span_text(x)),
@@ -887,10 +966,16 @@ impl RunFigure {
         let torques = torque_panel(format!("Input torques, {}", span_text(x)), x, true);
         let torques_early =
             early.map(|e| torque_panel(format!("First {}", span_text(e)), e, false));
+        // The velocities matter in the transient: the early window if there is one.
+        let vx = early.unwrap_or(x);
         let mut velocity = Panel::new(
-            format!("Velocity estimate v and true velocity q', {}", span_text(x)),
+            format!(
+                "Velocity estimate v and true velocity q', {}{}",
+                if early.is_some() { "first " } else { "" },
+                span_text(vx)
+            ),
             "Velocity [rad/s]",
-            x,
+            vx,
         );
         let mut integral = Panel::new(
             format!("Saturated integral, {}", span_text(x)),
@@ -903,14 +988,14 @@ impl RunFigure {
                 colour,
                 dash: Dash::Solid,
                 width: 1,
-                pts: series(&|s| s.v[j], x),
+                pts: series(&|s| s.v[j], vx),
             });
             velocity.curves.push(Curve {
                 label: Some(format!("q'{} (true)", j + 1)),
                 colour: COLOURS[j],
                 dash: Dash::Dashed,
                 width: 1,
-                pts: series(&|s| s.dq[j], x),
+                pts: series(&|s| s.dq[j], vx),
             });
             integral.curves.push(Curve {
                 label: Some(link(j)),
@@ -926,6 +1011,7 @@ impl RunFigure {
         Ok(Self {
             title: title.to_string(),
             lines,
+            key,
             errors,
             errors_early,
             zoom,
@@ -963,6 +1049,7 @@ impl Figure for RunFigure {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
         let (head, rest) = root.split_vertically(TITLE_H);
         draw_title(&head, &self.title, &self.lines)?;
+        draw_key(&head, TITLE_H as i32 - 22, &self.key)?;
         let (a, rest) = rest.split_vertically(ROW_BIG);
         row(&a, &self.errors, self.errors_early.as_ref())?;
         let (b, mut rest) = rest.split_vertically(ROW_SMALL);
