@@ -4,6 +4,7 @@
 mod drive;
 mod gains;
 mod plot;
+mod plot_csv;
 mod preset;
 mod simulate;
 mod virtual_drive;
@@ -22,6 +23,8 @@ struct Cli {
 enum Command {
     /// Simulate the closed loop (default: the paper's example, with and without noise).
     Simulate(simulate::SimulateArgs),
+    /// Overlay CSV traces (of `simulate` or `drive`) in one figure and print their differences.
+    Plot(plot_csv::PlotArgs),
     /// Print a preset's full TOML configuration, to edit and pass to `--config`.
     Preset(preset::PresetArgs),
     /// Stability conditions (20)-(24): check gains, design certified ones, Monte Carlo.
@@ -37,6 +40,7 @@ fn main() -> std::process::ExitCode {
     let result = match Cli::parse().command {
         Command::Simulate(args) => ok(simulate::run(&args)),
         Command::Preset(args) => ok(preset::run(&args)),
+        Command::Plot(args) => ok(plot_csv::run(&args)),
         Command::Gains(args) => gains::run(&args),
         Command::Drive(args) => ok(drive::run(&args)),
         Command::VirtualDrive(args) => ok(virtual_drive::run(&args)),

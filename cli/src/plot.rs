@@ -17,7 +17,8 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 use std::sync::Once;
 
-const FONT: &str = "sans-serif";
+/// Font family of all text (DejaVu Sans, registered on first use).
+pub const FONT: &str = "sans-serif";
 /// One colour per joint (or per file in `ofpid plot`).
 pub const COLOURS: [RGBColor; 6] = [
     RGBColor(0, 90, 200),
@@ -583,7 +584,7 @@ fn draw_title<DB: DrawingBackend>(
 /// Draws a one-line key centred at height `y` of `area`: each entry's sample (a line
 /// pattern or a filled box in its colour), then its label; an entry with an empty label
 /// adds its sample to the entry before (e.g. one sample per link, one label).
-fn draw_key<DB: DrawingBackend>(
+pub fn draw_key<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     y: i32,
     key: &[(String, RGBColor, LegendKind)],
@@ -1206,4 +1207,235 @@ pub fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     }
     let pad = ((hi - lo) * 0.05).max(1e-9 * hi.abs().max(1.0));
     (lo - pad, hi + pad)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ofpid_plant::Sample;
+
+    /// A made-up run over `[0, t_end]` with samples `dt` apart (not the sampling period: as a
+    /// decimated trace would be): errors decaying from `e0`, a torque, velocities, integral.
+    fn trace(t_end: f64, dt: f64, e0: [f64; 2]) -> Trace<2> {
+        let n = (t_end / dt).round() as usize;
+        let qd = Vector::<2>::new(0.5, 1.0);
+        let samples = (0..=n)
+            .map(|k| {
+                let t = k as f64 * dt;
+                let e = Vector::<2>::new(e0[0] * (-t).exp(), e0[1] * (-2.0 * t).exp());
+                Sample {
+                    t,
+                    q: qd + e,
+                    q_measured: qd + e,
+                    dq: -e,
+                    setpoint: qd,
+                    tau: e * -100.0,
+                    tau_applied: e * -100.0,
+                    v: -e,
+                    integral: e * 0.1,
+                }
+            })
+            .collect();
+        Trace { samples }
+    }
+
+    fn svg_of(fig: &impl Figure) -> String {
+        let dir = std::env::temp_dir().join(format!("ofpid-plot-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{:p}.svg", fig));
+        render(&path, fig).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        text
+    }
+
+    /// Checks that `svg` is well-formed XML with an `<svg>` root; returns its text nodes.
+    fn xml_texts(svg: &str) -> Vec<String> {
+        use xmlparser::{ElementEnd, Token, Tokenizer};
+        let mut stack: Vec<String> = Vec::new();
+        let mut roots = Vec::new();
+        let mut texts = Vec::new();
+        for token in Tokenizer::from(svg) {
+            match token.expect("well-formed XML") {
+                Token::ElementStart { local, .. } => {
+                    if stack.is_empty() {
+                        roots.push(local.to_string());
+                    }
+                    stack.push(local.to_string());
+                }
+                Token::ElementEnd { end, .. } => match end {
+                    ElementEnd::Open => {}
+                    ElementEnd::Empty => {
+                        stack.pop();
+                    }
+                    ElementEnd::Close(_, name) => {
+                        assert_eq!(stack.pop().as_deref(), Some(name.as_str()), "unbalanced");
+                    }
+                },
+                Token::Text { text } => {
+                    let t = text.as_str().trim();
+                    if !t.is_empty() {
+                        texts.push(t.to_string());
+                    }
+                }
+                _ => {}
+            }
+        }
+        assert!(stack.is_empty(), "unclosed elements {stack:?}");
+        assert_eq!(roots, ["svg"]);
+        texts
+    }
+
+    fn figure(t_end: f64, dt: f64, e0: [f64; 2], cfg: &RegulatorConfig<2>) -> RunFigure {
+        let tr = trace(t_end, dt, e0);
+        let m = Metrics::of(&tr);
+        RunFigure::new("a test run", &tr, cfg, &m, &SpanOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn svg_is_xml_with_titles_axes_gains_and_the_whole_span() {
+        let mut cfg = RegulatorConfig::<2>::paper();
+        cfg.torque_limit = Some(Vector::<2>::new(120.0, 60.0));
+        // 7 s in samples 7 ms apart: long enough for the early window and the log panel.
+        let fig = figure(7.0, 0.007, [-0.8, 1.2], &cfg);
+        let texts = xml_texts(&svg_of(&fig));
+        let has = |s: &str| texts.iter().any(|t| t.contains(s));
+        for s in [
+            "a test run",
+            "Kp = [5, 140] N m/rad",
+            "Ki = [150, 15] N m/rad",
+            "lambda = 1 1/s, alpha = 0.7, beta = 1 rad, delta = 0.01 rad, T = 1 ms",
+            "torque limit [120, 60] N m",
+            "Time [s]",
+            "Position error q - q_d [rad]",
+            "Input torque [N m]",
+            "Velocity [rad/s]",
+            "[rad s]",
+            "|q - q_d| [rad], log scale",
+            "Position errors, 0-7 s",
+            "First 0-2 s",
+            "±limit 1 = 120 N m",
+            "|q - q_d| &gt;= beta = 1 rad",
+            "Settling time t_s",
+        ] {
+            assert!(has(s), "no text {s:?} in {texts:?}");
+        }
+        // The x axis reaches the end of the run (a tick label 7), not the paper's 2 s.
+        assert!(texts.iter().any(|t| t == "7"), "{texts:?}");
+        // Errors leave the ±0.02 rad zoom: said, not hidden.
+        assert!(
+            has("off scale (dashed at the edge): link 1 below -0.02 0-"),
+            "{texts:?}"
+        );
+    }
+
+    #[test]
+    fn a_short_run_has_no_early_window_nor_log_panel() {
+        let fig = figure(3.0, 0.001, [-0.8, 1.2], &RegulatorConfig::paper());
+        let texts = xml_texts(&svg_of(&fig));
+        assert!(texts.iter().any(|t| t.contains("Position errors, 0-3 s")));
+        assert!(!texts.iter().any(|t| t.starts_with("First ")), "{texts:?}");
+        assert!(!texts.iter().any(|t| t.contains("log scale")), "{texts:?}");
+        assert!(!texts.iter().any(|t| t.contains("limit")), "{texts:?}");
+        assert_eq!(fig.size(), (1400, 1415));
+    }
+
+    #[test]
+    fn png_has_the_magic_and_the_size() {
+        let dir = std::env::temp_dir().join(format!("ofpid-plot-png-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("run.png");
+        let tr = trace(10.0, 0.01, [-0.8, 1.2]);
+        let cfg = RegulatorConfig::paper();
+        run(
+            &path,
+            "t",
+            &tr,
+            &cfg,
+            &Metrics::of(&tr),
+            &SpanOptions::default(),
+        )
+        .unwrap();
+        let png = std::fs::read(&path).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+        let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+        // IHDR: width and height after the 8-byte magic, length and type.
+        assert_eq!((be(&png[16..20]), be(&png[20..24])), (1400, 1695));
+        let sat = dir.join("sat.svg");
+        saturation(&sat, 0.7, 1.0, 0.01).unwrap();
+        let texts = xml_texts(&std::fs::read_to_string(&sat).unwrap());
+        assert!(
+            texts.iter().any(|t| t.contains("(b) derivative s(x)")),
+            "{texts:?}"
+        );
+        assert!(texts.iter().any(|t| t == "x [rad]"), "{texts:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_span_option_cuts_the_run() {
+        let tr = trace(10.0, 0.01, [-0.8, 1.2]);
+        let opts = SpanOptions {
+            span: Some(5.0),
+            early: 0.0,
+        };
+        let cfg = RegulatorConfig::paper();
+        let fig = RunFigure::new("t", &tr, &cfg, &Metrics::of(&tr), &opts).unwrap();
+        let texts = xml_texts(&svg_of(&fig));
+        assert!(texts.iter().any(|t| t.contains("Position errors, 0-5 s")));
+        assert!(!texts.iter().any(|t| t.starts_with("First ")));
+        let bad = SpanOptions {
+            span: Some(-1.0),
+            early: 2.0,
+        };
+        let e = RunFigure::new("t", &tr, &cfg, &Metrics::of(&tr), &bad).unwrap_err();
+        assert_eq!(e.to_string(), "--plot-span -1: must be finite and > 0");
+    }
+
+    #[test]
+    fn errors_are_sentences_naming_the_file() {
+        let tr = trace(1.0, 0.01, [-0.8, 1.2]);
+        let cfg = RegulatorConfig::paper();
+        let m = Metrics::of(&tr);
+        let o = SpanOptions::default();
+        let e = run(Path::new("/nonexistent/p.png"), "t", &tr, &cfg, &m, &o).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("/nonexistent/p.png: cannot write: No such file or directory"),
+            "{e}"
+        );
+        let e = run(Path::new("/nonexistent/p.svg"), "t", &tr, &cfg, &m, &o).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("/nonexistent/p.svg: cannot write: "),
+            "{e}"
+        );
+        let e = run(Path::new("p.pdf"), "t", &tr, &cfg, &m, &o).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "p.pdf: unknown plot format: the file name must end in .png or .svg"
+        );
+        let e = saturation(Path::new("fig1"), 0.7, 1.0, 0.01).unwrap_err();
+        assert!(e.to_string().contains("must end in .png or .svg"), "{e}");
+    }
+
+    #[test]
+    fn envelope_keeps_extremes_of_long_curves() {
+        let pts: Vec<(f64, f64)> = (0..100_000)
+            .map(|k| {
+                (
+                    k as f64 * 1e-3,
+                    if k == 54_321 { 9.0 } else { (k % 7) as f64 },
+                )
+            })
+            .collect();
+        let env = envelope(pts.iter().copied(), 0.0, 100.0, 1000);
+        assert!(env.len() <= 4000 && env.len() >= 1000, "{}", env.len());
+        assert!(env.contains(&(54.321, 9.0)));
+        assert!(env.windows(2).all(|w| w[0].0 < w[1].0));
+        assert_eq!(env[0], pts[0]);
+        assert_eq!(env[env.len() - 1], pts[pts.len() - 1]);
+        assert_eq!(tick(&-2.2e-16), "0");
+        assert_eq!(tick(&0.0015), "0.0015");
+    }
 }
