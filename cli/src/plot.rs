@@ -122,6 +122,11 @@ fn format_of(path: &Path) -> anyhow::Result<Format> {
     }
 }
 
+/// Refuses a figure path whose extension is neither `.png` nor `.svg` (before a long run).
+pub fn check_format(path: &Path) -> anyhow::Result<()> {
+    format_of(path).map(|_| ())
+}
+
 /// Draws `fig` into `path`: SVG for `.svg`, PNG for `.png`, an error otherwise.
 pub fn render(path: &Path, fig: &impl Figure) -> anyhow::Result<()> {
     let format = format_of(path)?;

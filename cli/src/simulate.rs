@@ -197,6 +197,9 @@ fn configure(args: &SimulateArgs) -> anyhow::Result<Setup> {
         cfg.sensor.noise = n;
     }
     args.plot_options().check()?;
+    if let Some(p) = &args.plot {
+        plot::check_format(p)?;
+    }
     let setup = Setup::new(cfg);
     Ok(match &args.config {
         Some(path) => setup.map_err(|e| e.in_file(path))?,
