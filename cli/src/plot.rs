@@ -42,6 +42,8 @@ const BUCKETS: usize = 2000;
 const TOLERANCES: [f64; 2] = [0.01, 0.001];
 /// Half height of the zoomed error panel (rad).
 const ZOOM: f64 = 0.02;
+/// Time buckets of the log-|error| panel, each shown by its largest value.
+const LOG_BUCKETS: usize = 600;
 /// A run longer than this (s) gets the log-|error| panel.
 pub const LONG_RUN: f64 = 4.0;
 
@@ -689,6 +691,30 @@ pub fn envelope(
     out
 }
 
+/// The largest point of each of `buckets` time buckets over `[t0, t1]`, at the time where it
+/// occurs: the amplitude of an oscillating or noisy curve, without its zero crossings.
+pub fn upper_envelope(
+    pts: impl Iterator<Item = (f64, f64)>,
+    t0: f64,
+    t1: f64,
+    buckets: usize,
+) -> Vec<(f64, f64)> {
+    let width = (t1 - t0).max(1e-12) / buckets as f64;
+    let mut out: Vec<(usize, (f64, f64))> = Vec::new();
+    for p in pts.filter(|p| p.0 >= t0 - 1e-12 && p.0 <= t1 + 1e-12 && !p.1.is_nan()) {
+        let b = (((p.0 - t0) / width) as usize).min(buckets - 1);
+        match out.last_mut() {
+            Some((k, best)) if *k == b => {
+                if p.1 > best.1 {
+                    *best = p;
+                }
+            }
+            _ => out.push((b, p)),
+        }
+    }
+    out.into_iter().map(|(_, p)| p).collect()
+}
+
 // ---------------------------------------------------------------------------------------
 // Figs. 2-4: one run.
 
@@ -896,12 +922,21 @@ impl RunFigure {
         }
         let log = (t_end - t0 > LONG_RUN).then(|| {
             let mut p = Panel::new(
-                format!("|q - q_d| on a log scale, {}", span_text(x)),
+                format!(
+                    "Largest |q - q_d| per {} s, log scale (zero crossings left out), {}",
+                    num3((x.1 - x.0) / LOG_BUCKETS as f64),
+                    span_text(x)
+                ),
                 "|q - q_d| [rad], log scale",
                 x,
             );
-            let pts: [Vec<(f64, f64)>; 2] =
-                [0, 1].map(|j| series(&|s| s.error()[j].abs().max(1e-300).log10(), x));
+            let pts: [Vec<(f64, f64)>; 2] = [0, 1].map(|j| {
+                let abs = samples.iter().map(|s| (s.t, s.error()[j].abs()));
+                upper_envelope(abs, x.0, x.1, LOG_BUCKETS)
+                    .into_iter()
+                    .map(|(t, e)| (t, e.max(1e-300).log10()))
+                    .collect()
+            });
             let (dlo, dhi) = bounds(pts.iter().flatten().map(|p| p.1));
             let hi = dhi.ceil().max(-2.0);
             let lo = dlo.floor().max(hi - 9.0).min(-3.0);
@@ -1317,6 +1352,7 @@ mod tests {
             "Velocity [rad/s]",
             "[rad s]",
             "|q - q_d| [rad], log scale",
+            "Largest |q - q_d| per 0.012 s, log scale",
             "Position errors, 0-7 s",
             "First 0-2 s",
             "±limit 1 = 120 N m",
@@ -1440,6 +1476,10 @@ mod tests {
         assert!(env.windows(2).all(|w| w[0].0 < w[1].0));
         assert_eq!(env[0], pts[0]);
         assert_eq!(env[env.len() - 1], pts[pts.len() - 1]);
+        let up = upper_envelope(pts.iter().copied(), 0.0, 100.0, 10);
+        assert_eq!(up.len(), 10);
+        assert_eq!(up[5], (54.321, 9.0));
+        assert_eq!(up[0], (0.006, 6.0));
         assert_eq!(tick(&-2.2e-16), "0");
         assert_eq!(tick(&0.0015), "0.0015");
     }
