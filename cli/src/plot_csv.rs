@@ -322,6 +322,7 @@ fn label(path: &Path, all: &[Table]) -> String {
 
 /// Runs `ofpid plot`.
 pub fn run(args: &PlotArgs) -> anyhow::Result<()> {
+    plot::check_format(&args.out)?;
     let tables: Vec<Table> = args
         .files
         .iter()
