@@ -70,11 +70,13 @@ impl Table {
             }
         }
         let mut columns = vec![Vec::new(); names.len()];
+        let mut line_numbers = Vec::new();
         for (k, line) in lines {
             let n = k + 1;
             if line.trim().is_empty() {
                 continue;
             }
+            line_numbers.push(n);
             let fields: Vec<&str> = line.split(',').collect();
             if fields.len() != names.len() {
                 bail!(
@@ -106,7 +108,7 @@ impl Table {
             if w[1] <= w[0] || w[1].is_nan() {
                 bail!(
                     "{p}, line {}: time {} s does not come after {} s",
-                    i + 3,
+                    line_numbers[i + 1],
                     w[1],
                     w[0]
                 );
@@ -484,6 +486,7 @@ mod tests {
         assert!(err("").contains("empty file"));
         assert!(err("q1,q2\n1,2\n").contains("no column t"));
         assert!(err("t,q1\n0,1\n0,2\n").contains("line 3: time 0 s does not come after 0 s"));
+        assert!(err("\nt,q1\n\n0,1\n-1,2\n").contains("line 5: time -1 s does not come"));
     }
 
     #[test]
