@@ -5,6 +5,7 @@ mod drive;
 mod gains;
 mod output;
 mod plot;
+mod plot_csv;
 mod preset;
 mod simulate;
 mod source;
@@ -24,6 +25,8 @@ struct Cli {
 enum Command {
     /// Simulate the closed loop (default: the paper's example, with and without noise).
     Simulate(simulate::SimulateArgs),
+    /// Overlay CSV traces (of `simulate` or `drive`) in one figure and print their differences.
+    Plot(plot_csv::PlotArgs),
     /// Print a preset's full TOML configuration, to edit and pass to `--config`.
     Preset(preset::PresetArgs),
     /// Stability conditions (20)-(24): check gains, design certified ones, Monte Carlo.
@@ -39,6 +42,7 @@ fn main() -> std::process::ExitCode {
     let result = match Cli::parse().command {
         Command::Simulate(args) => simulate::run(&args),
         Command::Preset(args) => ok(preset::run(&args)),
+        Command::Plot(args) => ok(plot_csv::run(&args)),
         Command::Gains(args) => gains::run(&args),
         Command::Drive(args) => ok(drive::run(&args)),
         Command::VirtualDrive(args) => ok(virtual_drive::run(&args)),

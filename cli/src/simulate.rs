@@ -67,8 +67,8 @@ pub struct SimulateArgs {
     /// Write no CSV.
     #[arg(long, conflicts_with = "csv")]
     pub no_csv: bool,
-    /// Plot of errors and torques, `.png` or `.svg`; with two cases the name must contain
-    /// `{case}` [default: OUT_DIR/<case>.png].
+    /// Plot of errors and torques, PNG or SVG by the extension; with two cases the name must
+    /// contain `{case}` [default: OUT_DIR/<case>.png].
     #[arg(long, value_name = "FILE.png|svg")]
     pub plot: Option<PathBuf>,
     /// Draw no plots.
@@ -77,14 +77,28 @@ pub struct SimulateArgs {
     /// Output directory.
     #[arg(long, value_name = "DIR", default_value = "out")]
     pub out_dir: PathBuf,
-    /// Time span of the plots [s] (the paper's figures show 2 s).
+    /// Time span of the plots [s] [default: the whole run].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    pub plot_span: Option<f64>,
+    /// Early window drawn beside the error and torque plots when the span is more than twice
+    /// as long [s] (the paper's figures show 2 s); 0: none.
     #[arg(
         long,
         value_name = "S",
         default_value_t = 2.0,
         allow_hyphen_values = true
     )]
-    pub plot_span: f64,
+    pub plot_early: f64,
+}
+
+impl SimulateArgs {
+    /// The span options of the plots.
+    fn plot_options(&self) -> plot::SpanOptions {
+        plot::SpanOptions {
+            span: self.plot_span,
+            early: self.plot_early,
+        }
+    }
 }
 
 /// One run of the job: a name for its files and its noise amplitude (rad).
@@ -297,7 +311,15 @@ fn run_case(
     if let Some(Target::File(p)) = png {
         let trace = Trace { samples: kept };
         let title = format!("{} (noise amplitude {} rad)", case.name, case.noise);
-        plot::run(p, &title, &trace, args.plot_span)?;
+        let metrics = acc.finish();
+        plot::run(
+            p,
+            &title,
+            &trace,
+            setup.controller(),
+            &metrics,
+            &args.plot_options(),
+        )?;
         files.push(p.display().to_string());
     }
     Ok(CaseResult {
@@ -380,8 +402,9 @@ fn configure(args: &SimulateArgs) -> anyhow::Result<Setup> {
         }
         cfg.sensor.noise = n;
     }
-    if !(args.plot_span.is_finite() && args.plot_span > 0.0) {
-        bail!("--plot-span {}: must be finite and > 0 s", args.plot_span);
+    args.plot_options().check()?;
+    if let Some(p) = &args.plot {
+        plot::check_format(p)?;
     }
     args.source.resolve(cfg)
 }
