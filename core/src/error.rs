@@ -49,6 +49,13 @@ pub enum StepError {
         /// 0-based joint index.
         joint: usize,
     },
+    /// The measurement is finite but so large that the torque or the next state of `joint`
+    /// (0-based) would be NaN or infinite (e.g. `q = 1e308` rad); the state is unchanged.
+    #[error("measured position gives a non-finite torque or state on joint {joint}")]
+    NonFiniteResult {
+        /// 0-based joint index.
+        joint: usize,
+    },
 }
 
 /// A saved regulator state that cannot be restored.

@@ -164,24 +164,48 @@ impl<const N: usize> Regulator<N> {
         }
     }
 
-    fn advance_with(&mut self, q: &Vector<N>, qc: &Vector<N>, clamped: &[bool; N]) {
+    /// Refuses an output whose torque, velocity estimate or integral is not finite.
+    fn check_output(out: &Output<N>) -> Result<(), StepError> {
+        for j in 0..N {
+            if !(out.tau[j].is_finite() && out.v[j].is_finite() && out.integral[j].is_finite()) {
+                return Err(StepError::NonFiniteResult { joint: j });
+            }
+        }
+        Ok(())
+    }
+
+    /// The state after this sample, or an error (and no change) if it would not be finite.
+    fn advance_with(
+        &mut self,
+        q: &Vector<N>,
+        qc: &Vector<N>,
+        clamped: &[bool; N],
+    ) -> Result<(), StepError> {
         let c = &self.cfg;
         let t = c.sample_period;
+        let mut next = self.state;
         for j in 0..N {
             if !clamped[j] {
-                self.state.integral[j] += t * c.lambda * self.sat.s(q[j] - c.setpoint[j]);
+                next.integral[j] += t * c.lambda * self.sat.s(q[j] - c.setpoint[j]);
             }
-            self.state.qc[j] = self.phi[j] * qc[j] - self.gamma[j] * q[j];
+            next.qc[j] = self.phi[j] * qc[j] - self.gamma[j] * q[j];
+            if !(next.integral[j].is_finite() && next.qc[j].is_finite()) {
+                return Err(StepError::NonFiniteResult { joint: j });
+            }
         }
-        self.state.initialised = true;
-        self.state.samples += 1;
+        next.initialised = true;
+        next.samples = next.samples.wrapping_add(1);
+        self.state = next;
+        Ok(())
     }
 
     /// Torque and clamping for measurement `q` (rad) at the current sample, without
-    /// changing the state.
+    /// changing the state. A measurement whose torque would not be finite is refused.
     pub fn evaluate(&self, q: &Vector<N>) -> Result<Output<N>, StepError> {
         Self::check(q)?;
-        Ok(self.evaluate_with(q, &self.filter_state(q)))
+        let out = self.evaluate_with(q, &self.filter_state(q));
+        Self::check_output(&out)?;
+        Ok(out)
     }
 
     /// Torque (N m) for measurement `q` (rad) at the current sample, without changing the state.
@@ -190,16 +214,15 @@ impl<const N: usize> Regulator<N> {
     }
 
     /// Advances integral and filter by one period with the measurement `q` of this sample.
+    /// Refused, with the state untouched, like [`Self::step`].
     pub fn advance(&mut self, q: &Vector<N>) -> Result<(), StepError> {
-        Self::check(q)?;
-        let qc = self.filter_state(q);
-        let out = self.evaluate_with(q, &qc);
-        self.advance_with(q, &qc, &out.clamped);
-        Ok(())
+        self.step_full(q).map(|_| ())
     }
 
     /// One sample: the torque (N m) for measurement `q` (rad), then the states advance by `T`.
-    /// A non-finite `q` is refused and the state is left untouched.
+    /// A non-finite `q` is refused ([`StepError::NonFinite`]), and so is a finite `q` whose
+    /// torque or next state would not be finite ([`StepError::NonFiniteResult`], e.g. `q =
+    /// 1e308` rad): in both cases the state is left untouched.
     pub fn step(&mut self, q: &Vector<N>) -> Result<Vector<N>, StepError> {
         self.step_full(q).map(|o| o.tau)
     }
@@ -209,7 +232,8 @@ impl<const N: usize> Regulator<N> {
         Self::check(q)?;
         let qc = self.filter_state(q);
         let out = self.evaluate_with(q, &qc);
-        self.advance_with(q, &qc, &out.clamped);
+        Self::check_output(&out)?;
+        self.advance_with(q, &qc, &out.clamped)?;
         Ok(out)
     }
 }
@@ -290,6 +314,40 @@ mod tests {
             Err(StepError::NonFinite { joint: 0 })
         );
         assert_eq!(reg.state(), before);
+    }
+
+    /// Before the fix, `q = 1e308` was accepted: the torque was `-(kp + ki) 1e308 = -inf`
+    /// or NaN and the state went non-finite (a later step gave inf).
+    #[test]
+    fn huge_measurement_with_non_finite_result_is_refused_and_state_untouched() {
+        let mut reg = Regulator::new(RegulatorConfig::paper()).unwrap();
+        reg.step(&V2::new(0.1, 0.2)).unwrap();
+        let before = reg.state();
+        let huge = V2::new(1e308, 0.2);
+        assert_eq!(
+            reg.step_full(&huge),
+            Err(StepError::NonFiniteResult { joint: 0 })
+        );
+        assert_eq!(
+            reg.evaluate(&huge),
+            Err(StepError::NonFiniteResult { joint: 0 })
+        );
+        assert_eq!(
+            reg.advance(&huge),
+            Err(StepError::NonFiniteResult { joint: 0 })
+        );
+        assert_eq!(reg.state(), before);
+        // Even with the torque clamped (finite), a non-finite filter state is refused.
+        let mut c = RegulatorConfig::paper();
+        c.torque_limit = Some(V2::new(10.0, 10.0));
+        let mut lim = Regulator::new(c).unwrap();
+        lim.step(&V2::new(0.1, 0.2)).unwrap();
+        let before = lim.state();
+        assert!(lim.step(&V2::new(0.1, 1e308)).is_err());
+        assert_eq!(lim.state(), before);
+        // and the regulator goes on normally afterwards
+        let a = reg.step(&V2::new(0.1, 0.2)).unwrap();
+        assert!(a.iter().all(|x| x.is_finite()));
     }
 
     #[test]

@@ -268,10 +268,11 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
                     running_k = Some(self.k);
                     self.k += 1;
                 }
-                Err(StepError::NonFinite { joint }) => self.stop(
-                    Outcome::BadFeedback { joint },
-                    Some(Event::BadFeedback { joint }),
-                ),
+                Err(StepError::NonFinite { joint } | StepError::NonFiniteResult { joint }) => self
+                    .stop(
+                        Outcome::BadFeedback { joint },
+                        Some(Event::BadFeedback { joint }),
+                    ),
             }
         }
         if self.phase == Phase::Running {
