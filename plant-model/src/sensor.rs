@@ -104,6 +104,33 @@ impl<const N: usize> Sensor<N> {
         self.rng = Pcg64Mcg::seed_from_u64(self.cfg.seed);
     }
 
+    /// The state of the noise generator (a 128-bit multiplicative congruential generator,
+    /// always odd), to continue the same noise sequence elsewhere with
+    /// [`Self::set_generator_state`] in constant time.
+    pub fn generator_state(&self) -> u128 {
+        // `rand_pcg` has no accessor; its serde form is `{"state":<u128>}`.
+        let json = serde_json::to_string(&self.rng).unwrap_or_default();
+        json.trim_start_matches("{\"state\":")
+            .trim_end_matches('}')
+            .parse()
+            .unwrap_or(1)
+    }
+
+    /// Continues the noise sequence from a state of [`Self::generator_state`]. An even
+    /// number is never a state of this generator and is refused (nothing changes).
+    pub fn set_generator_state(&mut self, state: u128) -> Result<(), ConfigError> {
+        if state & 1 == 0 {
+            return Err(ConfigError {
+                field: "generator_state",
+                joint: None,
+                value: state as f64,
+                reason: "must be odd (a state of the noise generator)",
+            });
+        }
+        self.rng = Pcg64Mcg::new(state);
+        Ok(())
+    }
+
     /// The measured positions (rad) for true positions `q` (rad); draws `N` noise values.
     pub fn measure(&mut self, q: &Vector<N>) -> Vector<N> {
         let mut m = match self.counts_per_rad {
@@ -123,6 +150,34 @@ impl<const N: usize> Sensor<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn generator_state_restores_the_noise_sequence() {
+        let cfg = SensorConfig {
+            noise: 0.01,
+            seed: 42,
+            ..SensorConfig::default()
+        };
+        let mut a = Sensor::<2>::new(cfg).unwrap();
+        let q = Vector::<2>::new(0.1, -0.2);
+        for _ in 0..1000 {
+            a.measure(&q);
+        }
+        let st = a.generator_state();
+        assert_eq!(st & 1, 1);
+        let mut b = Sensor::<2>::new(cfg).unwrap();
+        assert_ne!(b.generator_state(), st);
+        b.set_generator_state(st).unwrap();
+        for _ in 0..100 {
+            assert_eq!(a.measure(&q), b.measure(&q));
+        }
+        assert!(b.set_generator_state(2).is_err());
+        assert_eq!(
+            a.measure(&q),
+            b.measure(&q),
+            "a refused state changes nothing"
+        );
+    }
 
     #[test]
     fn noise_is_seeded_bounded_and_roughly_uniform() {
