@@ -89,12 +89,17 @@ def test_controller_model_structure_declares_direct_feedthrough(which, n, reques
     md = read_model_description(request.getfixturevalue(which))
     joints = range(1, n + 1)
     outs = {u.variable.name: u for u in md.outputs}
-    assert sorted(outs) == [f"tau[{i}]" for i in joints]
+    expected = [f"{s}[{i}]" for s in ("tau", "v", "integral") for i in joints]
+    assert sorted(outs) == sorted(expected)
     for i in joints:
         assert names(outs[f"tau[{i}]"].dependencies) == [f"q[{i}]", f"q_d[{i}]"]
+        # v = qc + B q depends on q directly; the integral of this sample on no input.
+        assert names(outs[f"v[{i}]"].dependencies) == [f"q[{i}]"]
+        assert names(outs[f"integral[{i}]"].dependencies) == []
     init = {u.variable.name: u for u in md.initialUnknowns}
-    assert sorted(init) == [f"tau[{i}]" for i in joints]
+    assert sorted(init) == sorted(expected)
     for i in joints:
+        assert f"b[{i}]" in names(init[f"v[{i}]"].dependencies)
         deps = names(init[f"tau[{i}]"].dependencies)
         for n in (f"q[{i}]", f"q_d[{i}]", f"kp[{i}]", f"ki[{i}]", "limit_torque", f"torque_limit[{i}]"):
             assert n in deps, (i, n)

@@ -17,11 +17,13 @@
 //! RK4 substeps of at most `substep`, exact stiction). No output depends directly on an input.
 //! `q_meas` is drawn once per communication point (after initialisation and after every
 //! step) by the seeded sensor of `ofpid-plant`, so with communication step `T` it sees the
-//! same noise sequence as the in-process closed loop with the same seed.
+//! same noise sequence as the in-process closed loop with the same seed. A step of more than
+//! [`MAX_WORK_PER_STEP`] RK4 substeps is refused before any is taken. The FMU state holds the
+//! noise generator's own state (restored in constant time).
 
 use crate::bytes::{Reader, Writer};
 use crate::field;
-use crate::model::{DefaultExperiment, Model, ModelError, ModelInfo, Phase};
+use crate::model::{DefaultExperiment, Model, ModelError, ModelInfo, Phase, MAX_WORK_PER_STEP};
 use crate::variables::{
     declarations, real, real_out, Causality, Entry, Kind, Slot, TableBuilder, Variability, Variable,
 };
@@ -290,8 +292,6 @@ pub struct OfpidArm2 {
     /// The running simulation and sensor, from `fmi2ExitInitializationMode` on.
     run: Option<(ArmSim, Sensor<2>)>,
     q_meas: V2,
-    /// Measurements drawn since the sensor was seeded (to restore its generator).
-    measurements: u64,
 }
 
 impl OfpidArm2 {
@@ -338,7 +338,6 @@ impl Model for OfpidArm2 {
             tau: V2::zeros(),
             run: None,
             q_meas: V2::zeros(),
-            measurements: 0,
         }
     }
 
@@ -348,7 +347,6 @@ impl Model for OfpidArm2 {
         if phase == Phase::ExitInitialization {
             let (sim, mut sensor) = self.build()?;
             self.q_meas = sensor.measure(&sim.q());
-            self.measurements = 1;
             self.run = Some((sim, sensor));
         }
         Ok(())
@@ -356,18 +354,33 @@ impl Model for OfpidArm2 {
 
     fn do_step(&mut self, _t: f64, h: f64) -> Result<(), ModelError> {
         let (sim, sensor) = self.run.as_mut().ok_or(ModelError::NotInitialised("arm"))?;
+        // The substeps ArmSim::advance takes (it rounds the same way).
+        let units = ((h / self.substep) * (1.0 - 1e-12)).ceil();
+        if units.is_nan() || units > MAX_WORK_PER_STEP as f64 {
+            return Err(ModelError::TooMuchWork {
+                units,
+                what: "RK4 substeps",
+                param: "substep",
+            });
+        }
         sim.advance(&self.tau, h)?;
         self.q_meas = sensor.measure(&sim.q());
-        self.measurements += 1;
         Ok(())
     }
 
+    fn time_quantum(&self) -> f64 {
+        self.substep
+    }
+
     fn write_internal(&self, w: &mut Writer<'_>) {
-        w.f64s(self.q_meas.as_slice()).u64(self.measurements);
+        w.f64s(self.q_meas.as_slice());
         match &self.run {
-            Some((sim, _)) => {
+            Some((sim, sensor)) => {
                 let s = sim.state();
-                w.u8(1).f64s(s.q.as_slice()).f64s(s.dq.as_slice());
+                w.u8(1)
+                    .f64s(s.q.as_slice())
+                    .f64s(s.dq.as_slice())
+                    .u128(sensor.generator_state());
             }
             None => {
                 w.u8(0);
@@ -377,17 +390,15 @@ impl Model for OfpidArm2 {
 
     fn read_internal(&mut self, r: &mut Reader<'_>) -> Result<(), ModelError> {
         r.f64s("q_meas", self.q_meas.as_mut_slice())?;
-        self.measurements = r.u64()?;
         if r.bool("initialised")? {
             let (mut sim, mut sensor) = self.build()?;
             let mut s = PlantState::<2>::default();
             r.f64s("q", s.q.as_mut_slice())?;
             r.f64s("qdot", s.dq.as_mut_slice())?;
             sim.set_state(s)?;
-            // The generator's state is its seed plus the number of draws: replay them.
-            for _ in 0..self.measurements {
-                sensor.measure(&s.q);
-            }
+            sensor
+                .set_generator_state(r.u128()?)
+                .map_err(|_| ModelError::BadState("the noise generator state is not one (even)"))?;
             self.run = Some((sim, sensor));
         }
         Ok(())

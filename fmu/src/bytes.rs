@@ -1,6 +1,19 @@
 //! Little-endian byte writer and reader for FMU states: plain data, no pointers, so a state
 //! serialised in one process restores in another.
 
+/// FNV-1a, 64 bits: the checksum that closes an FMU state. Each byte step (xor, then multiply
+/// by an odd number) is a bijection of the hash, so any change confined to one byte (every
+/// single-bit flip) changes it; other corruption goes unseen with probability about 2^-64.
+/// It is no protection against a deliberate forgery.
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
 /// Appends little-endian values to a byte vector.
 #[derive(Debug)]
 pub struct Writer<'a> {
@@ -34,6 +47,11 @@ impl<'a> Writer<'a> {
     }
     /// A 64-bit value.
     pub fn u64(&mut self, v: u64) -> &mut Self {
+        self.buf().extend_from_slice(&v.to_le_bytes());
+        self
+    }
+    /// A 128-bit value.
+    pub fn u128(&mut self, v: u128) -> &mut Self {
         self.buf().extend_from_slice(&v.to_le_bytes());
         self
     }
@@ -138,6 +156,10 @@ impl<'a> Reader<'a> {
     /// A 64-bit value.
     pub fn u64(&mut self) -> Result<u64, BytesError> {
         Ok(u64::from_le_bytes(self.arr()?))
+    }
+    /// A 128-bit value.
+    pub fn u128(&mut self) -> Result<u128, BytesError> {
+        Ok(u128::from_le_bytes(self.arr()?))
     }
     /// A finite float; `what` names it in the error.
     pub fn f64(&mut self, what: &str) -> Result<f64, BytesError> {

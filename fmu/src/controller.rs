@@ -9,6 +9,8 @@
 //! | `q[i]` measured position | input | continuous | rad |
 //! | `q_d[i]` setpoint | input | continuous | rad |
 //! | `tau[i]` torque | output | discrete | N.m |
+//! | `v[i]` velocity estimate `qc + B q` | output | discrete | rad/s |
+//! | `integral[i]` saturated integral `∫ lambda s(q - q_d) dt` | output | discrete | rad.s |
 //! | `T` sampling period | parameter | fixed | s |
 //! | `lambda`, `alpha`, `beta`, `delta` | parameter | tunable | 1/s, 1, rad, rad |
 //! | `kp[i]`, `ki[i]`, `kd[i]`, `a[i]`, `b[i]` | parameter | tunable | N.m/rad, N.m/rad, N.m.s/rad, 1/s, 1/s |
@@ -21,13 +23,17 @@
 //! sample `k` with `t <= t0 + k T < t + h` (to `1e-6 T`, so accumulated floating-point time
 //! neither skips nor repeats a sample), each with the current `q`, and holds the last torque.
 //! Between sample instants `tau` is that held torque. So `h` need not be a multiple of `T`.
+//! `v` and `integral` (appended at the end of the table, after the parameters) are the two
+//! signals the torque of that sample was made of, live and held like `tau`. A step of more
+//! than [`MAX_WORK_PER_STEP`] samples is refused before any is run.
 
 use crate::bytes::{Reader, Writer};
 use crate::field;
-use crate::model::{DefaultExperiment, Model, ModelError, ModelInfo, Phase};
+use crate::model::{DefaultExperiment, Model, ModelError, ModelInfo, Phase, MAX_WORK_PER_STEP};
 use crate::variables::{
     declarations, real, real_out, Causality, Entry, Kind, Slot, TableBuilder, Variability, Variable,
 };
+use ofpid_core::regulator::Output;
 use ofpid_core::{
     ConfigError, Discretisation, FilterInit, Regulator, RegulatorConfig, RegulatorState, Vector,
 };
@@ -125,7 +131,7 @@ impl<const N: usize> OfpidController<N> {
                     Output,
                     Discrete,
                     real_out(Some("N.m")),
-                    Slot::output(move |m: &Self| Ok(m.tau()?[j])),
+                    Slot::output(move |m: &Self| Ok(m.output()?.tau[j])),
                 )
             })
             .collect();
@@ -287,6 +293,35 @@ impl<const N: usize> OfpidController<N> {
             params.push(init_zero);
             t.depends(tau[j], &[q[j], qd[j]], &params);
         }
+        for j in 0..n {
+            let vr = t.push(
+                format!("v[{}]", j + 1),
+                format!(
+                    "Velocity estimate v = qc + B q of joint {} (rad/s) that tau was made of, held between samples",
+                    j + 1
+                ),
+                Output,
+                Discrete,
+                real_out(Some("rad/s")),
+                Slot::output(move |m: &Self| Ok(m.output()?.v[j])),
+            );
+            // b[j] is the fifth per-joint parameter.
+            t.depends(vr, &[q[j]], &[per_joint_params[j][4], init_zero]);
+        }
+        for j in 0..n {
+            let vr = t.push(
+                format!("integral[{}]", j + 1),
+                format!(
+                    "Saturated integral of joint {} (rad s) that tau was made of (before this sample's update), held between samples",
+                    j + 1
+                ),
+                Output,
+                Discrete,
+                real_out(Some("rad.s")),
+                Slot::output(move |m: &Self| Ok(m.output()?.integral[j])),
+            );
+            t.depends(vr, &[], &[]);
+        }
         t.build()
     }
 }
@@ -324,7 +359,8 @@ pub struct OfpidController<const N: usize> {
     /// The running regulator, from `fmi2ExitInitializationMode` on.
     reg: Option<Regulator<N>>,
     q: Vector<N>,
-    held: Vector<N>,
+    /// The output of the last sample, held until the next.
+    held: Output<N>,
     t0: f64,
     time: f64,
     next_sample: u64,
@@ -343,16 +379,32 @@ impl<const N: usize> OfpidController<N> {
         (self.t0 + self.next_sample as f64 * t - self.time).abs() <= 1e-6 * t
     }
 
-    /// Torque output (N m): live at a sample instant, held between samples.
-    fn tau(&self) -> Result<Vector<N>, ModelError> {
+    /// Torque, velocity estimate and integral: live at a sample instant, held between samples.
+    fn output(&self) -> Result<Output<N>, ModelError> {
         match &self.reg {
             None => {
                 let reg = Regulator::new(self.effective()).map_err(fmu_error)?;
-                Ok(reg.output(&self.q)?)
+                Ok(reg.evaluate(&self.q)?)
             }
-            Some(reg) if self.at_sample_instant() => Ok(reg.output(&self.q)?),
+            Some(reg) if self.at_sample_instant() => Ok(reg.evaluate(&self.q)?),
             Some(_) => Ok(self.held),
         }
+    }
+
+    /// Whether the bytes restored a sample counter that fits `t0`, `time` and `T` (the one
+    /// `do_step` would have left), and the regulator's own count.
+    fn consistent(&self) -> bool {
+        let period = self.time_quantum();
+        let tol = 1e-6 * period;
+        let at = |k: u64| self.t0 + k as f64 * period;
+        let counts = match &self.reg {
+            Some(reg) => reg.state().samples == self.next_sample,
+            None => self.next_sample == 0 && self.time == self.t0,
+        };
+        counts
+            && self.time >= self.t0
+            && at(self.next_sample) >= self.time - tol
+            && (self.next_sample == 0 || at(self.next_sample - 1) < self.time - tol)
     }
 }
 
@@ -373,7 +425,7 @@ impl<const N: usize> Model for OfpidController<N> {
             dirty: true,
             reg: None,
             q: Vector::zeros(),
-            held: Vector::zeros(),
+            held: zero_output(),
             t0: 0.0,
             time: 0.0,
             next_sample: 0,
@@ -389,7 +441,7 @@ impl<const N: usize> Model for OfpidController<N> {
         match (phase, &mut self.reg) {
             (Phase::ExitInitialization, _) => {
                 self.reg = Some(Regulator::new(self.effective()).map_err(fmu_error)?);
-                self.held = Vector::zeros();
+                self.held = zero_output();
                 self.next_sample = 0;
                 self.time = self.t0;
             }
@@ -416,18 +468,47 @@ impl<const N: usize> Model for OfpidController<N> {
         let period = reg.config().sample_period;
         let end = t + h;
         let tol = 1e-6 * period;
-        while self.t0 + self.next_sample as f64 * period < end - tol {
-            self.held = reg.step(&self.q)?;
+        let due = |k: u64| self.t0 + k as f64 * period < end - tol;
+        // Samples this step runs: the k >= next_sample with t0 + k T < end - tol.
+        let units = ((end - tol - self.t0) / period).ceil() - self.next_sample as f64;
+        if units.is_nan() || units > MAX_WORK_PER_STEP as f64 {
+            return Err(ModelError::TooMuchWork {
+                units,
+                what: "samples",
+                param: "T",
+            });
+        }
+        // The estimate can be off by one in floating point; the loop is bounded regardless.
+        let mut done = 0u64;
+        while due(self.next_sample) {
+            if done > MAX_WORK_PER_STEP {
+                return Err(ModelError::TooMuchWork {
+                    units: done as f64,
+                    what: "samples",
+                    param: "T",
+                });
+            }
+            self.held = reg.step_full(&self.q)?;
             self.next_sample += 1;
+            done += 1;
         }
         self.time = end;
         Ok(())
     }
 
+    fn time_quantum(&self) -> f64 {
+        match &self.reg {
+            Some(reg) => reg.config().sample_period,
+            None => self.cfg.sample_period,
+        }
+    }
+
     fn write_internal(&self, w: &mut Writer<'_>) {
         w.u16(N as u16)
             .bool(self.dirty)
-            .f64s(self.held.as_slice())
+            .f64s(self.held.tau.as_slice())
+            .f64s(self.held.v.as_slice())
+            .f64s(self.held.integral.as_slice())
             .f64(self.t0)
             .f64(self.time)
             .u64(self.next_sample);
@@ -452,7 +533,9 @@ impl<const N: usize> Model for OfpidController<N> {
             });
         }
         self.dirty = r.bool("dirty")?;
-        r.f64s("tau", self.held.as_mut_slice())?;
+        r.f64s("tau", self.held.tau.as_mut_slice())?;
+        r.f64s("v", self.held.v.as_mut_slice())?;
+        r.f64s("integral", self.held.integral.as_mut_slice())?;
         self.t0 = r.f64("t0")?;
         self.time = r.f64("time")?;
         self.next_sample = r.u64()?;
@@ -461,7 +544,21 @@ impl<const N: usize> Model for OfpidController<N> {
             reg.restore(RegulatorState::<N>::read_bytes(r.block()?)?)?;
             self.reg = Some(reg);
         }
+        if !self.consistent() {
+            return Err(ModelError::BadState(
+                "the sample counter does not fit the start time, the time and T",
+            ));
+        }
         Ok(())
+    }
+}
+
+fn zero_output<const N: usize>() -> Output<N> {
+    Output {
+        tau: Vector::zeros(),
+        clamped: [false; N],
+        v: Vector::zeros(),
+        integral: Vector::zeros(),
     }
 }
 

@@ -89,6 +89,8 @@ pub struct Logger {
     env: fmi2ComponentEnvironment,
     instance_name: CString,
     enabled: u8,
+    /// `enabled` as `fmi2Instantiate` set it, for `fmi2Reset`.
+    initial: u8,
 }
 
 const EVERY: u8 = 0b1_1111;
@@ -106,7 +108,13 @@ impl Logger {
             env,
             instance_name,
             enabled: if logging_on { EVERY } else { 0 },
+            initial: if logging_on { EVERY } else { 0 },
         }
+    }
+
+    /// Back to the logging of `fmi2Instantiate` (for `fmi2Reset`).
+    pub fn reset(&mut self) {
+        self.enabled = self.initial;
     }
 
     /// The instance name given to `fmi2Instantiate`.
@@ -114,8 +122,11 @@ impl Logger {
         &self.instance_name
     }
 
-    /// Applies `fmi2SetDebugLogging`: with no categories, all are switched; otherwise only the
-    /// named ones. An unknown name is refused before anything changes.
+    /// Applies `fmi2SetDebugLogging` as FMI 2.0.2 (section 2.1.5) words it: "If loggingOn =
+    /// fmi2True, debug logging is enabled for the log categories specified in categories,
+    /// otherwise it is disabled", and with no categories `loggingOn` applies to all. So
+    /// `loggingOn = false` switches every debug category off, whatever the list names (the
+    /// names are still checked). An unknown name is refused before anything changes.
     pub fn set_debug_logging(
         &mut self,
         logging_on: bool,
@@ -134,18 +145,11 @@ impl Logger {
                 }
             }
         }
-        if categories.is_empty() {
-            bits = EVERY;
-        }
-        if logging_on {
-            self.enabled = if categories.is_empty() { EVERY } else { bits };
-        } else {
-            if self.enabled & Category::All.bit() != 0 {
-                // "everything" minus the named categories
-                self.enabled = EVERY & !Category::All.bit();
-            }
-            self.enabled &= !bits;
-        }
+        self.enabled = match (logging_on, categories.is_empty()) {
+            (true, true) => EVERY,
+            (true, false) => bits,
+            (false, _) => 0,
+        };
         Ok(())
     }
 
@@ -198,9 +202,6 @@ mod tests {
         assert!(!l.enabled(Category::StatusWarning));
         l.set_debug_logging(true, &[]).unwrap();
         assert!(l.enabled(Category::StatusWarning));
-        l.set_debug_logging(false, &["logStatusWarning"]).unwrap();
-        assert!(!l.enabled(Category::StatusWarning));
-        assert!(l.enabled(Category::Calls));
         assert!(l
             .set_debug_logging(false, &["nope"])
             .unwrap_err()
@@ -209,5 +210,31 @@ mod tests {
         l.set_debug_logging(false, &[]).unwrap();
         assert!(!l.enabled(Category::Calls));
         assert!(l.enabled(Category::StatusFatal));
+    }
+
+    /// Defect 6 of the robustness issue: `fmi2SetDebugLogging(fmi2False, n > 0 categories)`
+    /// used to switch off only the named categories and leave `logCalls` on; the standard
+    /// says debug logging is then disabled. `reset` returns to the instantiation setting.
+    #[test]
+    fn logging_off_with_categories_switches_all_debug_logging_off() {
+        let mut l = Logger::new(
+            None,
+            std::ptr::null_mut(),
+            CString::new("x").unwrap(),
+            false,
+        );
+        l.set_debug_logging(true, &["logCalls", "logStatusWarning"])
+            .unwrap();
+        l.set_debug_logging(false, &["logStatusWarning"]).unwrap();
+        assert!(!l.enabled(Category::Calls));
+        assert!(!l.enabled(Category::StatusWarning));
+        assert!(l.enabled(Category::StatusError), "errors are always logged");
+        l.set_debug_logging(true, &["logAll"]).unwrap();
+        l.reset();
+        assert!(!l.enabled(Category::Calls), "reset: as instantiated (off)");
+        let mut on = Logger::new(None, std::ptr::null_mut(), CString::new("y").unwrap(), true);
+        on.set_debug_logging(false, &[]).unwrap();
+        on.reset();
+        assert!(on.enabled(Category::Calls), "reset: as instantiated (on)");
     }
 }

@@ -8,6 +8,9 @@
 use crate::bytes::{Reader, Writer};
 use crate::variables::Entry;
 
+/// The most samples (controller) or RK4 substeps (arm) one `fmi2DoStep` may do.
+pub const MAX_WORK_PER_STEP: u64 = 10_000_000;
+
 /// `<DefaultExperiment>` of the model description.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DefaultExperiment {
@@ -82,6 +85,23 @@ pub enum ModelError {
     /// A value of another type than the variable's (the glue checks types first).
     #[error("the variable is of another type")]
     WrongType,
+    /// A step that needs more than [`MAX_WORK_PER_STEP`] samples or substeps (a huge `h`, or
+    /// a tiny `T` or `substep`): refused before any work is done, so no call can hang.
+    #[error("the step needs {units:e} {what}, more than the {MAX_WORK_PER_STEP} this FMU does in one call (take smaller steps, or a larger {param})")]
+    TooMuchWork {
+        /// Samples or substeps the step would need.
+        units: f64,
+        /// "samples" or "RK4 substeps".
+        what: &'static str,
+        /// The parameter that sets the unit of work (`T`, `substep`).
+        param: &'static str,
+    },
+    /// An output that is not finite (never returned with `fmi2OK`).
+    #[error("the value {0} is not finite")]
+    NonFiniteOutput(f64),
+    /// A saved value that is out of its bounds or inconsistent with the rest of the state.
+    #[error("FMU state: {0}")]
+    BadState(&'static str),
     /// The regulator refused a measurement.
     #[error(transparent)]
     Step(#[from] ofpid_core::StepError),
@@ -143,7 +163,13 @@ pub trait Model: Clone + 'static {
     /// model as it was before the batch.
     fn commit(&mut self, phase: Phase) -> Result<(), ModelError>;
 
+    /// The time unit the model resolves (s): the sample period `T` of the controller, the
+    /// largest substep of the arm. Communication points must match to `1e-6` of it.
+    fn time_quantum(&self) -> f64;
+
     /// `fmi2DoStep` from `t` over `h` (s); `t` is checked against the previous end by the glue.
+    /// Refuses ([`ModelError::TooMuchWork`]) a step of more than [`MAX_WORK_PER_STEP`] units
+    /// of work before doing any. The glue runs it on a copy, so an error changes nothing.
     fn do_step(&mut self, t: f64, h: f64) -> Result<(), ModelError>;
 
     /// Appends what an FMU state needs beyond the table's inputs and parameters (which the

@@ -3,7 +3,9 @@
 use super::*;
 
 /// `fmi2DoStep` from `t` over `h` (s). `t` must be the end of the previous step (or the start
-/// time) to within `1e-9 (1 + |t|)` s, and `h > 0`.
+/// time) to within `1e-6` of the model's time quantum (see [`time_tolerance`]), `h > 0`, and
+/// the step must not end after a defined stop time. The model steps a copy of itself, so a
+/// refused step (too much work, non-finite result) leaves the instance unchanged.
 ///
 /// # Safety
 /// `c` as in [`entry`].
@@ -22,19 +24,30 @@ pub unsafe fn do_step<M: Model>(
                     f.c_name()
                 ));
             }
-            if (t - inst.time).abs() > time_tolerance(inst.time) {
+            let tol = time_tolerance(inst.time, inst.model.time_quantum());
+            if (t - inst.time).abs() > tol {
                 return refused(format!(
-                    "{}: currentCommunicationPoint {t} does not match the end of the previous step {} (this FMU cannot go back or skip time)",
+                    "{}: currentCommunicationPoint {t} does not match the end of the previous step {} to {tol:e} s (this FMU cannot go back or skip time)",
                     f.c_name(),
                     inst.time
                 ));
             }
-            inst.model.do_step(t, h).map_err(|e| {
-                Fail::Failed(format!(
-                    "{}: step from t = {t} over h = {h} failed: {e}",
+            if let Some(stop) = inst.stop_time {
+                if t + h > stop + tol {
+                    return refused(format!(
+                        "{}: the step from {t} over {h} ends after the stop time {stop} of fmi2SetupExperiment",
+                        f.c_name()
+                    ));
+                }
+            }
+            let mut m = inst.model.clone();
+            m.do_step(t, h).map_err(|e| {
+                Fail::Refused(format!(
+                    "{}: step from t = {t} over h = {h} refused: {e}",
                     f.c_name()
                 ))
             })?;
+            inst.model = m;
             inst.time = t + h;
             Ok(())
         })

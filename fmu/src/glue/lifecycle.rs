@@ -92,6 +92,7 @@ pub unsafe fn instantiate<M: Model>(
             state: State::Instantiated,
             time: 0.0,
             start_time: 0.0,
+            stop_time: None,
             table,
             model,
             saved: Vec::new(),
@@ -124,7 +125,8 @@ pub unsafe fn free_instance<M: Model>(c: fmi2Component) {
     })
 }
 
-/// `fmi2SetupExperiment`: sets the start time (s); tolerance and stop time are accepted.
+/// `fmi2SetupExperiment`: sets the start time (s) and, if defined, the stop time after which
+/// no step may end; the tolerance is accepted and not used.
 ///
 /// # Safety
 /// `c` as in [`entry`].
@@ -153,6 +155,7 @@ pub unsafe fn setup_experiment<M: Model>(
             }
             inst.start_time = start_time;
             inst.time = start_time;
+            inst.stop_time = (stop_time_defined != 0).then_some(stop_time);
             inst.model.setup_experiment(start_time);
             Ok(())
         })
@@ -204,7 +207,9 @@ pub unsafe fn terminate<M: Model>(c: fmi2Component) -> fmi2Status {
     }
 }
 
-/// `fmi2Reset`: back to the start values in state instantiated (saved states are kept).
+/// `fmi2Reset`: back to the state right after `fmi2Instantiate` (FMI 2.0: "the FMU goes into
+/// the same state as if fmi2Instantiate would have been called"): start values, no
+/// experiment, and the debug logging of `loggingOn` at instantiation (saved states are kept).
 ///
 /// # Safety
 /// `c` as in [`entry`].
@@ -216,6 +221,8 @@ pub unsafe fn reset<M: Model>(c: fmi2Component) -> fmi2Status {
                 .map_err(|e| Fail::Failed(format!("{}: {e}", f.c_name())))?;
             inst.time = 0.0;
             inst.start_time = 0.0;
+            inst.stop_time = None;
+            inst.logger.reset();
             inst.state = State::Instantiated;
             Ok(())
         })

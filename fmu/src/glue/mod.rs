@@ -16,7 +16,8 @@
 //! its model, logger and saved states, so any number of instances can live in one process.
 //!
 //! FMU states are the serialised bytes themselves (see `state.rs`): `"OFPIDFMU" | version u16 |
-//! GUID | machine state u8 | time f64 | start time f64 | model block`, where the model block
+//! GUID | machine state u8 | time f64 | start time f64 | stop time defined u8 | stop time f64 |
+//! model block | FNV-1a 64 checksum of all the bytes before it`, where the model block
 //! is every input and parameter of the variable table in value-reference order (Real f64,
 //! Integer i32, Boolean u8), then the model's internal state ([`Model::write_internal`]).
 use crate::bytes::{Reader, Writer};
@@ -34,7 +35,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 const COOKIE: u64 = 0x4f46_5049_445f_464d; // "OFPID_FM"
 const STATE_MAGIC: &[u8; 8] = b"OFPIDFMU";
 /// Version tag of the serialised FMU state format.
-pub const STATE_FORMAT_VERSION: u16 = 2;
+pub const STATE_FORMAT_VERSION: u16 = 3;
 
 /// Why a call did not succeed, in increasing order of severity (`Ord` follows it, as the
 /// FMI status codes do).
@@ -62,6 +63,8 @@ pub struct Instance<M: Model> {
     state: State,
     time: f64,
     start_time: f64,
+    /// The stop time of `fmi2SetupExperiment`, if defined: no step may end after it.
+    stop_time: Option<f64>,
     table: Vec<Entry<M>>,
     model: M,
     saved: Vec<*mut SavedState>,
@@ -77,8 +80,11 @@ impl<M: Model> std::fmt::Debug for Instance<M> {
     }
 }
 
-fn time_tolerance(t: f64) -> f64 {
-    1e-9 * (1.0 + t.abs())
+/// How far a communication point may be from the end of the previous step (s): `1e-6` of
+/// the model's time quantum (`T`, `substep`), but at least 4 rounding units of `t` (so that
+/// a master that computes `t = k h` instead of summing `h` is not refused at large `t`).
+fn time_tolerance(t: f64, quantum: f64) -> f64 {
+    (1e-6 * quantum).max(4.0 * f64::EPSILON * t.abs())
 }
 
 impl<M: Model> Instance<M> {

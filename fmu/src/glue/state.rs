@@ -2,8 +2,17 @@
 //! `fmi2SerializeFMUstate`, `fmi2DeSerializeFMUstate`, and the byte format of a state.
 
 use super::*;
-use crate::bytes::BytesError;
+use crate::bytes::{fnv1a64, BytesError};
 use crate::model::ModelError;
+
+/// A checked FMU state, ready to replace the instance's.
+struct Decoded<M> {
+    state: State,
+    time: f64,
+    start: f64,
+    stop: Option<f64>,
+    model: M,
+}
 
 pub(super) struct SavedState {
     cookie: u64,
@@ -27,17 +36,28 @@ impl<M: Model> Instance<M> {
             .u8(self.state as u8)
             .f64(self.time)
             .f64(self.start_time)
+            .bool(self.stop_time.is_some())
+            .f64(self.stop_time.unwrap_or(0.0))
             .block(&model);
+        let sum = fnv1a64(&out);
+        Writer::new(&mut out).u64(sum);
         Ok(out)
     }
 
-    /// Checks and decodes bytes of [`Self::encode_state`] without changing anything.
-    fn decode_state(&self, bytes: &[u8]) -> Result<(State, f64, f64, M), String> {
+    /// Checks and decodes bytes of [`Self::encode_state`] without changing anything: the
+    /// checksum first, then every field against its bounds. The work this does is linear in
+    /// the length of the bytes, whatever they hold.
+    fn decode_state(&self, bytes: &[u8]) -> Result<Decoded<M>, String> {
         let s = |e: BytesError| e.to_string();
-        let mut r = Reader::new(bytes);
-        if r.take(8).ok() != Some(&STATE_MAGIC[..]) {
+        if bytes.len() < 8 || &bytes[..8] != STATE_MAGIC {
             return Err("not an ofpid FMU state (bad magic)".into());
         }
+        if bytes.len() < 16 {
+            return Err(format!("FMU state of {} bytes is truncated", bytes.len()));
+        }
+        let (body, sum) = bytes.split_at(bytes.len() - 8);
+        let mut r = Reader::new(body);
+        r.take(8).map_err(s)?;
         let version = r.u16().map_err(s)?;
         if version != STATE_FORMAT_VERSION {
             return Err(format!("unsupported FMU state format version {version} (this FMU reads {STATE_FORMAT_VERSION})"));
@@ -55,12 +75,30 @@ impl<M: Model> Instance<M> {
         if state == State::Fatal {
             return Err("FMU state was saved in the fatal state".into());
         }
+        if u64::from_le_bytes(sum.try_into().unwrap_or_default()) != fnv1a64(body) {
+            return Err("FMU state is corrupted or truncated (checksum mismatch)".into());
+        }
         let time = r.f64("time").map_err(s)?;
         let start = r.f64("start time").map_err(s)?;
+        let stop_defined = r.bool("stop time defined").map_err(s)?;
+        let stop = r.f64("stop time").map_err(s)?;
+        let stop = stop_defined.then_some(stop);
+        if time < start || stop.is_some_and(|t| t < start) {
+            return Err("FMU state: time or stop time before the start time".into());
+        }
         let model = self.decode_model(r.block().map_err(s)?);
         r.finish().map_err(s)?;
         let model = model.map_err(|e| e.to_string())?;
-        Ok((state, time, start, model))
+        if stop.is_some_and(|t| time > t + time_tolerance(t, model.time_quantum())) {
+            return Err("FMU state: time after the stop time".into());
+        }
+        Ok(Decoded {
+            state,
+            time,
+            start,
+            stop,
+            model,
+        })
     }
 
     /// The model block: the table's inputs and parameters in order (through their setters),
@@ -133,13 +171,14 @@ pub unsafe fn set_fmu_state<M: Model>(c: fmi2Component, state: fmi2FMUstate) -> 
             if (*p).cookie != COOKIE {
                 return refused(format!("{}: FMUstate is corrupted", f.c_name()));
             }
-            let (st, time, start, model) = inst
+            let d = inst
                 .decode_state(&(*p).bytes)
                 .map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
-            inst.state = st;
-            inst.time = time;
-            inst.start_time = start;
-            inst.model = model;
+            inst.state = d.state;
+            inst.time = d.time;
+            inst.start_time = d.start;
+            inst.stop_time = d.stop;
+            inst.model = d.model;
             Ok(())
         })
     }

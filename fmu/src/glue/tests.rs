@@ -41,6 +41,9 @@ impl Model for Panicky {
     fn commit(&mut self, _: Phase) -> Result<(), ModelError> {
         Ok(())
     }
+    fn time_quantum(&self) -> f64 {
+        1e-3
+    }
     fn do_step(&mut self, _: f64, _: f64) -> Result<(), ModelError> {
         panic!("model bug at x = {}", self.0)
     }

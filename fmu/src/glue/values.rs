@@ -116,7 +116,13 @@ pub unsafe fn get_real<M: Model>(
 ) -> fmi2Status {
     unsafe {
         get_values::<M, f64>(c, Function::GetReal, vr, nvr, value, "Real", |e, m| {
-            e.get(m)
+            // No NaN or infinity ever leaves with fmi2OK.
+            let x: f64 = e.get(m)?;
+            if x.is_finite() {
+                Ok(x)
+            } else {
+                Err(ModelError::NonFiniteOutput(x))
+            }
         })
     }
 }
