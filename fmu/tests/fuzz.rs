@@ -130,20 +130,45 @@ fn sequence(seed: u64, trace: &mut Trace) {
     let mut t = 0.0f64;
     let mut period = 1e-3;
     let mut states: Vec<Vec<u8>> = Vec::new();
+    // Most sequences start legally (set up, initialise, exit) so that the random calls
+    // after it reach the stepping state; the rest start anywhere.
+    let mut script: Vec<u64> = if r.chance(80) {
+        vec![0, 1, 5, 2]
+    } else {
+        vec![]
+    };
     let calls = 60 + r.below(80);
     for k in 0..calls {
-        let what = r.below(22);
+        let what = if !script.is_empty() {
+            script.remove(0)
+        } else {
+            match r.below(30) {
+                x @ 0..=21 => x,
+                22..=25 => 12, // more steps
+                _ => 7,        // and more reads
+            }
+        };
+        if what == 4 && r.chance(60) {
+            script = vec![0, 1, 2];
+        }
         trace.line(format!("seed {seed} call {k}: op {what} (t = {t})"));
         let status = unsafe {
             match what {
-                0 => (api.setup_experiment)(
-                    c,
-                    r.chance(50) as c_int,
-                    r.real(),
-                    if r.chance(70) { 0.0 } else { r.real() },
-                    r.chance(40) as c_int,
-                    if r.chance(50) { r.real() } else { 0.05 },
-                ),
+                0 => {
+                    let start = if r.chance(70) { 0.0 } else { r.real() };
+                    let s = (api.setup_experiment)(
+                        c,
+                        r.chance(50) as c_int,
+                        r.real(),
+                        start,
+                        r.chance(40) as c_int,
+                        if r.chance(50) { r.real() } else { 0.05 },
+                    );
+                    if s == fmi2OK {
+                        t = start;
+                    }
+                    s
+                }
                 1 => (api.enter_initialization_mode)(c),
                 2 => (api.exit_initialization_mode)(c),
                 3 => (api.terminate)(c),
@@ -298,7 +323,11 @@ fn sequence(seed: u64, trace: &mut Trace) {
                 }
             }
         };
-        assert!(legal(status), "seed {seed}: op {what} returned {status}");
+        assert!(
+            legal(status),
+            "seed {seed}: op {what} returned {status}: {:?}",
+            log.take()
+        );
         log.take();
     }
     unsafe { (api.free_instance)(c) };
@@ -324,7 +353,10 @@ fn call_sequences_never_hang_crash_or_return_non_finite_values_with_ok() {
     }
     let n: u64 = std::env::var("OFPID_FMU_FUZZ_SEQUENCES")
         .ok()
-        .map(|v| v.parse().expect("OFPID_FMU_FUZZ_SEQUENCES must be a number"))
+        .map(|v| {
+            v.parse()
+                .expect("OFPID_FMU_FUZZ_SEQUENCES must be a number")
+        })
         .unwrap_or(300);
     let first: u64 = std::env::var("OFPID_FMU_FUZZ_FIRST")
         .ok()

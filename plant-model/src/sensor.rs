@@ -38,10 +38,22 @@ impl Default for SensorConfig {
     }
 }
 
+/// The largest noise amplitude a [`SensorConfig`] accepts (rad).
+pub const MAX_NOISE: f64 = 1e6;
+
 impl SensorConfig {
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), ConfigError> {
         non_negative("noise", None, self.noise)?;
+        if self.noise > MAX_NOISE {
+            // Far beyond any sensor; near f64::MAX the generator's range would overflow.
+            return Err(invalid(
+                "noise",
+                None,
+                self.noise,
+                "must be at most 1e6 rad",
+            ));
+        }
         if let Some(c) = self.counts_per_rev {
             positive("counts_per_rev", None, c)?;
         }
@@ -237,6 +249,11 @@ mod tests {
         .validate()
         .unwrap_err();
         assert_eq!(e.field, "noise");
+        let huge = SensorConfig {
+            noise: 1e308,
+            ..SensorConfig::default()
+        };
+        assert_eq!(Sensor::<2>::new(huge).unwrap_err().field, "noise");
         let both = SensorConfig {
             counts_per_rev: Some(1.0),
             counts_per_rad: Some(1.0),
