@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # test-fmu.sh - the FMU tests that need an outside importer (called by scripts/test.sh).
 #
-# 1. a Python virtual environment at .venv with FMPy and pytest (pinned versions,
-#    fmu/python-tests/requirements.txt)
-# 2. cargo xtask fmu: builds and packs target/fmu/OfpidController.fmu and OfpidArm2.fmu
-#    (and --joints 3 into target/fmu-3joints, to test the N-joint build)
+# 1. a Python virtual environment at .venv with FMPy, pytest, libcosimpy and ziglang (pinned
+#    versions, fmu/python-tests/requirements.txt), and cargo-zigbuild (cargo install, pinned)
+# 2. cargo xtask fmu --glibc 2.17: builds (cargo zigbuild, glibc 2.17 baseline) and packs
+#    target/fmu/OfpidController.fmu and OfpidArm2.fmu (and --joints 3 into
+#    target/fmu-3joints, to test the N-joint build)
 # 3. the `ofpid` binary, whose `simulate --csv` is the in-process reference trajectory
 # 4. `fmpy validate` (must report no problems) and `fmpy simulate` for both FMUs
 # 5. pytest fmu/python-tests: co-simulation through FMPy's FMU2Slave API against
-#    `ofpid simulate` (1e-9 rad), FMPy's SSP runner as a second master, variable steps
+#    `ofpid simulate` (1e-9 rad), FMPy's SSP runner and libcosim as other masters, variable
+#    steps, the scheduling figures of fmu/README.md (test_scheduling.py, table written to
+#    target/fmu/scheduling.md), and the highest GLIBC symbol version of each .so <= 2.17
+#    (test_glibc.py, objdump -T)
 # The Rust misuse and end-to-end tests of the FMUs run with `cargo test` (ofpid-fmu, ofpid-tests).
 # Nothing is skipped: a missing FMPy or FMU fails the run (pytest exits 5 if no test ran).
 set -euo pipefail
@@ -21,14 +25,20 @@ if [ ! -x .venv/bin/python ]; then
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r fmu/python-tests/requirements.txt
 
-step "build and pack the FMUs (cargo xtask fmu), and a 3-joint controller"
-cargo xtask fmu --joints 3 --out target/fmu-3joints
-cargo xtask fmu
+step "cargo-zigbuild (links the FMU libraries for an old glibc, with zig from .venv)"
+if ! command -v cargo-zigbuild >/dev/null; then
+    cargo install cargo-zigbuild --version 0.25.0 --locked
+fi
+
+step "build and pack the FMUs for glibc 2.17 (cargo xtask fmu --glibc 2.17), and a 3-joint controller"
+cargo xtask fmu --glibc 2.17 --joints 3 --out target/fmu-3joints
+cargo xtask fmu --glibc 2.17
 cargo build --release --quiet -p ofpid-cli
 
 export OFPID_FMU_DIR="$PWD/target/fmu"
 export OFPID_FMU3_DIR="$PWD/target/fmu-3joints"
 export OFPID_BIN="$PWD/target/release/ofpid"
+export OFPID_FMU_GLIBC_MAX=2.17
 for fmu in OfpidController OfpidArm2; do
     step "fmpy validate $fmu.fmu"
     out=$(.venv/bin/fmpy validate "$OFPID_FMU_DIR/$fmu.fmu")
@@ -40,4 +50,4 @@ for fmu in OfpidController OfpidArm2; do
 done
 
 step "pytest fmu/python-tests"
-.venv/bin/python -m pytest -q fmu/python-tests
+.venv/bin/python -m pytest -q -s fmu/python-tests

@@ -1,7 +1,7 @@
 //! `cargo xtask`: project automation (alias in `.cargo/config.toml`).
 //!
 //! ```text
-//! cargo xtask fmu [--joints N] [--out DIR] [--debug]
+//! cargo xtask fmu [--joints N] [--out DIR] [--debug] [--glibc 2.17 | --host-glibc]
 //! ```
 //!
 //! Builds the FMU shared libraries (`fmu/controller`, `fmu/arm2`) in release mode, writes
@@ -14,25 +14,50 @@
 //! (`modelDescription.xml`, `binaries/linux64/<id>.so`) for tools that load the library
 //! directly. Files are written to a temporary name and renamed, so a concurrent reader never
 //! sees half a file.
+//!
+//! glibc baseline: the shared libraries are linked by `cargo zigbuild` for
+//! `x86_64-unknown-linux-gnu.2.17`, so they need no glibc symbol newer than 2.17 and load on
+//! Ubuntu 14.04+, RHEL/CentOS 7+. `zig` is taken from `PATH`, or from the project's `.venv`
+//! (`pip install ziglang`, as `scripts/test-fmu.sh` does). `--glibc V` requires that build
+//! (an error if `cargo-zigbuild` or `zig` is missing); without it, a machine without them
+//! falls back to a plain `cargo build` against the host's glibc, with a warning;
+//! `--host-glibc` asks for that build.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
+
+/// Which glibc the shared libraries are linked against.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Glibc {
+    /// The baseline if `cargo-zigbuild` and `zig` are there, else the host's (warning).
+    Auto,
+    /// This version through `cargo zigbuild`, or an error.
+    Require(String),
+    /// The host's, with a plain `cargo build`.
+    Host,
+}
+
+/// The glibc baseline of the FMU binaries.
+const GLIBC_BASELINE: &str = "2.17";
 
 #[derive(Debug)]
 struct Options {
     joints: usize,
     out: Option<PathBuf>,
     release: bool,
+    glibc: Glibc,
 }
 
-const USAGE: &str = "usage: cargo xtask fmu [--joints N] [--out DIR] [--debug]";
+const USAGE: &str =
+    "usage: cargo xtask fmu [--joints N] [--out DIR] [--debug] [--glibc 2.17 | --host-glibc]";
 
 fn parse(args: &[String]) -> Result<Options, String> {
     let mut o = Options {
         joints: 2,
         out: None,
         release: true,
+        glibc: Glibc::Auto,
     };
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -48,6 +73,16 @@ fn parse(args: &[String]) -> Result<Options, String> {
             }
             "--out" => o.out = Some(PathBuf::from(it.next().ok_or("--out needs a directory")?)),
             "--debug" => o.release = false,
+            "--glibc" => {
+                let v = it.next().ok_or("--glibc needs a version, e.g. 2.17")?;
+                let ok =
+                    v.split('.').count() == 2 && v.split('.').all(|p| p.parse::<u32>().is_ok());
+                if !ok {
+                    return Err(format!("--glibc: '{v}' is not a version like 2.17"));
+                }
+                o.glibc = Glibc::Require(v.clone());
+            }
+            "--host-glibc" => o.glibc = Glibc::Host,
             other => return Err(format!("unknown argument '{other}'\n{USAGE}")),
         }
     }
@@ -87,10 +122,77 @@ struct Fmu {
     env: Vec<(&'static str, String)>,
 }
 
-fn build(root: &Path, fmu: &Fmu, release: bool) -> Result<PathBuf, String> {
+/// Succeeds if `program args` runs and exits 0 (with `path` as `PATH`).
+fn runs(program: &str, args: &[&str], path: &std::ffi::OsStr) -> bool {
+    Command::new(program)
+        .args(args)
+        .env("PATH", path)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+/// `PATH` with the project's `.venv/bin` first (where `pip install ziglang` puts `zig` as
+/// `python -m ziglang`), if `cargo-zigbuild` and a `zig` can be run with it.
+fn zig_path(root: &Path) -> Option<std::ffi::OsString> {
+    let mut dirs = vec![root.join(".venv/bin")];
+    dirs.extend(std::env::split_paths(
+        &std::env::var_os("PATH").unwrap_or_default(),
+    ));
+    let path = std::env::join_paths(dirs).ok()?;
+    let zig =
+        runs("zig", &["version"], &path) || runs("python3", &["-m", "ziglang", "version"], &path);
+    (zig && runs("cargo-zigbuild", &["--version"], &path)).then_some(path)
+}
+
+/// How the libraries are built: `Some((glibc, PATH))` through `cargo zigbuild`, `None` plain.
+fn toolchain(root: &Path, glibc: &Glibc) -> Result<Option<(String, std::ffi::OsString)>, String> {
+    match glibc {
+        Glibc::Host => Ok(None),
+        Glibc::Require(v) => match zig_path(root) {
+            Some(p) => Ok(Some((v.clone(), p))),
+            None => Err(format!(
+                "--glibc {v} needs cargo-zigbuild and zig: `cargo install cargo-zigbuild --locked` and `pip install ziglang` (into .venv), or see scripts/test-fmu.sh"
+            )),
+        },
+        Glibc::Auto => match zig_path(root) {
+            Some(p) => Ok(Some((GLIBC_BASELINE.to_string(), p))),
+            None => {
+                eprintln!(
+                    "xtask: warning: cargo-zigbuild or zig not found: the FMU libraries are linked against this machine's glibc and may not load on older Linux (scripts/test-fmu.sh installs both and builds with --glibc {GLIBC_BASELINE})"
+                );
+                Ok(None)
+            }
+        },
+    }
+}
+
+const HOST_TRIPLE: &str = "x86_64-unknown-linux-gnu";
+
+fn build(
+    root: &Path,
+    fmu: &Fmu,
+    release: bool,
+    zig: &Option<(String, std::ffi::OsString)>,
+) -> Result<PathBuf, String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let mut cmd = Command::new(cargo);
-    cmd.current_dir(root).args(["build", "-p", fmu.package]);
+    cmd.current_dir(root);
+    match zig {
+        Some((glibc, path)) => {
+            cmd.env("PATH", path).args([
+                "zigbuild",
+                "-p",
+                fmu.package,
+                "--target",
+                &format!("{HOST_TRIPLE}.{glibc}"),
+            ]);
+        }
+        None => {
+            cmd.args(["build", "-p", fmu.package]);
+        }
+    }
     if release {
         cmd.arg("--release");
     }
@@ -101,7 +203,11 @@ fn build(root: &Path, fmu: &Fmu, release: bool) -> Result<PathBuf, String> {
     if !status.success() {
         return Err(format!("cargo build -p {} failed", fmu.package));
     }
-    let lib = target_dir(root)
+    let mut dir = target_dir(root);
+    if zig.is_some() {
+        dir = dir.join(HOST_TRIPLE);
+    }
+    let lib = dir
         .join(if release { "release" } else { "debug" })
         .join(format!("lib{}.so", fmu.id));
     if lib.exists() {
@@ -165,8 +271,15 @@ fn fmu(o: &Options) -> Result<(), String> {
             env: vec![],
         },
     ];
+    let zig = toolchain(&root, &o.glibc)?;
+    match &zig {
+        Some((v, _)) => {
+            eprintln!("xtask: linking the FMU libraries for glibc {v} (cargo zigbuild)")
+        }
+        None => eprintln!("xtask: linking the FMU libraries against the host's glibc"),
+    }
     for f in &fmus {
-        let lib = build(&root, f, o.release)?;
+        let lib = build(&root, f, o.release, &zig)?;
         let path = package(&out, f, &lib)?;
         println!("{}", path.display());
     }
@@ -205,6 +318,13 @@ mod tests {
         );
         let o = parse(&[]).unwrap();
         assert_eq!((o.joints, o.out, o.release), (2, None, true));
+        assert_eq!(o.glibc, Glibc::Auto);
+        let o = parse(&args(&["--glibc", "2.17"])).unwrap();
+        assert_eq!(o.glibc, Glibc::Require("2.17".into()));
+        assert_eq!(parse(&args(&["--host-glibc"])).unwrap().glibc, Glibc::Host);
+        assert!(parse(&args(&["--glibc", "new"]))
+            .unwrap_err()
+            .contains("not a version"));
         assert!(parse(&args(&["--joints", "0"]))
             .unwrap_err()
             .contains("out of range"));
