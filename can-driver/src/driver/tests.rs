@@ -102,6 +102,28 @@ fn run_cycles<T: Transport>(
     None
 }
 
+/// A finite but huge position (1000 counts at 1e-305 counts/rad = 1e308 rad) gives a
+/// non-finite torque: the regulator refuses it (`StepError::NonFiniteResult`, state
+/// untouched) and the driver stops on it as on bad feedback, never sending the torque.
+#[test]
+fn a_position_with_non_finite_torque_stops_as_bad_feedback() {
+    let (can, mut joints) = two_joints();
+    joints[0].scaling.counts_per_rad = 1e-305;
+    let bus = Bus {
+        tpdo_ids: joints.iter().map(|j| j.tpdo_id).collect(),
+        counts: 1000,
+        ..Default::default()
+    };
+    let (tx, _writer) = telemetry();
+    let settings = DriverSettings::new(&can, 1e-3, true, Some(1.0)).unwrap();
+    let clock = ManualClock::new(0);
+    let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
+    let mut d = Driver::with_clock(bus, drives, regulator(), settings, tx, clock.clone()).unwrap();
+    let outcome = run_cycles(&mut d, &clock, 50);
+    assert_eq!(outcome, Some(Outcome::BadFeedback { joint: 0 }));
+    assert_eq!(d.samples(), 0, "no sample was regulated");
+}
+
 #[test]
 fn a_non_finite_position_stops_with_zero_torque() {
     let (can, mut joints) = two_joints();
