@@ -60,10 +60,10 @@ def test_three_joint_controller_from_xtask_joints_3(controller3_fmu):
     assert validate_fmu(controller3_fmu) == []
     md = read_model_description(controller3_fmu)
     names = {v.name for v in md.modelVariables}
-    assert {"q[3]", "q_d[3]", "tau[3]", "kp[3]", "torque_limit[3]"} <= names
+    assert {"q[3]", "setpoint[3]", "tau[3]", "kp[3]", "torque_limit[3]"} <= names
     assert "q[4]" not in names
     # Instantiation checks the GUID: this library really is the 3-joint build.
-    res = simulate_fmu(controller3_fmu, stop_time=0.01, step_size=T, start_values={"q_d[3]": 0.5},
+    res = simulate_fmu(controller3_fmu, stop_time=0.01, step_size=T, start_values={"setpoint[3]": 0.5},
                        output=["tau[1]", "tau[2]", "tau[3]"])
     # Default gains on every joint: Kp + Ki = 5 + 150.
     assert res["tau[3]"][0] == pytest.approx(155 * 0.5, rel=1e-12)

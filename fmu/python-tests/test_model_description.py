@@ -77,7 +77,7 @@ def test_units_have_their_si_exponents(controller_fmu, arm_fmu):
     assert {aunit[f"tau[{i}]"] for i in (1, 2)} == {"N.m"}
     assert {aunit[f"q[{i}]"] for i in (1, 2)} == {aunit[f"q_meas[{i}]"] for i in (1, 2)} == {"rad"}
     assert {aunit[f"qdot[{i}]"] for i in (1, 2)} == {"rad/s"}
-    assert unit["T"] == "s" and aunit["substep"] == "s"
+    assert unit["sample_period"] == "s" and aunit["substep"] == "s"
 
 
 def names(vs):
@@ -92,7 +92,7 @@ def test_controller_model_structure_declares_direct_feedthrough(which, n, reques
     expected = [f"{s}[{i}]" for s in ("tau", "v", "integral") for i in joints]
     assert sorted(outs) == sorted(expected)
     for i in joints:
-        assert names(outs[f"tau[{i}]"].dependencies) == [f"q[{i}]", f"q_d[{i}]"]
+        assert names(outs[f"tau[{i}]"].dependencies) == [f"q[{i}]", f"setpoint[{i}]"]
         # v = qc + B q depends on q directly; the integral of this sample on no input.
         assert names(outs[f"v[{i}]"].dependencies) == [f"q[{i}]"]
         assert names(outs[f"integral[{i}]"].dependencies) == []
@@ -101,7 +101,7 @@ def test_controller_model_structure_declares_direct_feedthrough(which, n, reques
     for i in joints:
         assert f"b[{i}]" in names(init[f"v[{i}]"].dependencies)
         deps = names(init[f"tau[{i}]"].dependencies)
-        for n in (f"q[{i}]", f"q_d[{i}]", f"kp[{i}]", f"ki[{i}]", "limit_torque", f"torque_limit[{i}]"):
+        for n in (f"q[{i}]", f"setpoint[{i}]", f"kp[{i}]", f"ki[{i}]", "limit_torque", f"torque_limit[{i}]"):
             assert n in deps, (i, n)
         assert all(d.causality in ("input", "parameter") for d in init[f"tau[{i}]"].dependencies)
     for v in md.modelVariables:
@@ -124,8 +124,8 @@ def test_arm_outputs_have_no_direct_feedthrough(arm_fmu):
     for u in outs.values():
         assert u.dependencies == [], u.variable.name
     init = {u.variable.name: names(u.dependencies) for u in md.initialUnknowns}
-    assert init["q[1]"] == ["q0[1]"] and init["qdot[2]"] == ["qdot0[2]"]
-    assert init["q_meas[1]"] == ["noise", "q0[1]", "seed"]
+    assert init["q[1]"] == ["initial_q[1]"] and init["qdot[2]"] == ["initial_dq[2]"]
+    assert init["q_meas[1]"] == ["noise", "initial_q[1]", "seed"]
     # the seed's legal range is declared, so an importer can check it before instantiating
     seed = next(v for v in md.modelVariables if v.name == "seed")
     assert seed.type == "Integer" and int(seed.min) == 0

@@ -11,7 +11,7 @@
 //! | `q_meas[i]` measured position (noise) | output | discrete | rad |
 //! | `theta1` .. `theta9` (Table I), `coulomb` | parameter | fixed | kg.m2, N.m, N.m.s/rad, - |
 //! | `noise` amplitude, `seed` | parameter | fixed | rad, - |
-//! | `q0[i]`, `qdot0[i]` initial state, `substep` | parameter | fixed | rad, rad/s, s |
+//! | `initial_q[i]`, `initial_dq[i]` initial state, `substep` | parameter | fixed | rad, rad/s, s |
 //!
 //! `fmi2DoStep(t, h)` integrates over any `h` with `tau` held ([`ofpid_plant::RobotSim::advance`],
 //! RK4 substeps of at most `substep`, exact stiction). No output depends directly on an input.
@@ -148,7 +148,7 @@ impl OfpidArm2 {
                 field!(m: Self => m.params.theta7),
             ),
             (
-                "theta8",
+                "theta8_positive",
                 "N.m",
                 "Coulomb level of joint 1 while q1' > 0, t8 (N m)",
                 field!(m: Self => m.params.theta8_positive),
@@ -181,7 +181,7 @@ impl OfpidArm2 {
         );
         t.push(
             "coulomb",
-            "Simulate Coulomb friction (theta8, theta9) with stiction",
+            "Simulate Coulomb friction (theta8_positive, theta8_negative, theta9) with stiction",
             Parameter,
             Fixed,
             Kind::Boolean {
@@ -228,7 +228,7 @@ impl OfpidArm2 {
         let q0: Vec<u32> = (0..2)
             .map(|j| {
                 t.push(
-                    format!("q0[{}]", j + 1),
+                    format!("initial_q[{}]", j + 1),
                     format!("Initial position of joint {} (rad)", j + 1),
                     Parameter,
                     Fixed,
@@ -240,7 +240,7 @@ impl OfpidArm2 {
         let qdot0: Vec<u32> = (0..2)
             .map(|j| {
                 t.push(
-                    format!("qdot0[{}]", j + 1),
+                    format!("initial_dq[{}]", j + 1),
                     format!("Initial velocity of joint {} (rad/s)", j + 1),
                     Parameter,
                     Fixed,

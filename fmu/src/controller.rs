@@ -7,7 +7,7 @@
 //! | name | causality | variability | unit |
 //! |---|---|---|---|
 //! | `q[i]` measured position | input | continuous | rad |
-//! | `q_d[i]` setpoint | input | continuous | rad |
+//! | `setpoint[i]` (the paper's q_d) | input | continuous | rad |
 //! | `tau[i]` torque | output | discrete | N.m |
 //! | `v[i]` velocity estimate `qc + B q` | output | discrete | rad/s |
 //! | `integral[i]` saturated integral `∫ lambda s(q - q_d) dt` | output | discrete | rad.s |
@@ -15,7 +15,7 @@
 //! | `lambda`, `alpha`, `beta`, `delta` | parameter | tunable | 1/s, 1, rad, rad |
 //! | `kp[i]`, `ki[i]`, `kd[i]`, `a[i]`, `b[i]` | parameter | tunable | N.m/rad, N.m/rad, N.m.s/rad, 1/s, 1/s |
 //! | `limit_torque`, `torque_limit[i]` | parameter | tunable | -, N.m |
-//! | `zoh_filter`, `filter_init_zero` | parameter | fixed | - |
+//! | `discretisation`, `filter_init` (enumerations) | parameter | fixed | - |
 //!
 //! Timing: the controller keeps its own sample clock `t0 + k T`. `tau` has direct
 //! feedthrough from `q` and `q_d`: at a sample instant, reading `tau` returns the torque of
@@ -31,11 +31,36 @@ use crate::bytes::{Reader, Writer};
 use crate::field;
 use crate::model::{DefaultExperiment, Model, ModelError, ModelInfo, Phase, MAX_WORK_PER_STEP};
 use crate::variables::{
-    declarations, real, real_out, Causality, Entry, Kind, Slot, TableBuilder, Variability, Variable,
+    declarations, real, real_out, Causality, Entry, EnumType, Kind, Slot, TableBuilder,
+    Variability, Variable,
 };
 use ofpid_core::regulator::Output;
 use ofpid_core::{
     ConfigError, Discretisation, FilterInit, Regulator, RegulatorConfig, RegulatorState, Vector,
+};
+
+/// `controller.discretisation`: the items are the TOML values.
+pub static DISCRETISATION: EnumType = EnumType {
+    name: "Discretisation",
+    items: &[
+        (
+            "forward-euler",
+            "forward Euler with step T (a plain digital implementation)",
+        ),
+        (
+            "zero-order-hold",
+            "exact discretisation of the filter with q held over the sample",
+        ),
+    ],
+};
+
+/// `controller.filter_init`: the items are the TOML values.
+pub static FILTER_INIT: EnumType = EnumType {
+    name: "FilterInit",
+    items: &[
+        ("first-measurement", "qc(0) = -B q(0), so that v(0) = 0"),
+        ("zero", "the paper's qc(0) = 0, so that v(0) = B q(0)"),
+    ],
 };
 
 /// Model identifier and shared library name.
@@ -111,7 +136,7 @@ impl<const N: usize> OfpidController<N> {
         let qd: Vec<u32> = (0..n)
             .map(|j| {
                 t.push(
-                    format!("q_d[{}]", j + 1),
+                    format!("setpoint[{}]", j + 1),
                     format!("Desired position of joint {} (rad)", j + 1),
                     Input,
                     Continuous,
@@ -136,7 +161,7 @@ impl<const N: usize> OfpidController<N> {
             })
             .collect();
         t.push(
-            "T",
+            "sample_period",
             "Sampling period (s)",
             Parameter,
             Fixed,
@@ -250,15 +275,24 @@ impl<const N: usize> OfpidController<N> {
             params.push(vr);
         }
         t.push(
-            "zoh_filter",
-            "Exact (zero-order-hold) discretisation of the velocity filter instead of forward Euler",
+            "discretisation",
+            "Discretisation of the velocity filter, as controller.discretisation in TOML",
             Parameter,
             Fixed,
-            Kind::Boolean { start: Some(false) },
+            Kind::Enumeration {
+                declared: &DISCRETISATION,
+                start: Some(1),
+            },
             Slot::new(
-                |m: &Self| Ok(m.cfg.discretisation == Discretisation::ZeroOrderHold),
+                |m: &Self| {
+                    Ok(match m.cfg.discretisation {
+                        Discretisation::ForwardEuler => 1,
+                        Discretisation::ZeroOrderHold => 2,
+                    })
+                },
                 |m: &mut Self, v| {
-                    m.cfg.discretisation = if v {
+                    // the glue checks the item (1..=2) before the setter runs
+                    m.cfg.discretisation = if v == 2 {
                         Discretisation::ZeroOrderHold
                     } else {
                         Discretisation::ForwardEuler
@@ -269,15 +303,23 @@ impl<const N: usize> OfpidController<N> {
             .and_then(Self::touch),
         );
         let init_zero = t.push(
-            "filter_init_zero",
-            "Start the filter at qc(0) = 0 (the paper's literal choice) instead of qc(0) = -B q(0)",
+            "filter_init",
+            "Initial filter state qc(0), as controller.filter_init in TOML",
             Parameter,
             Fixed,
-            Kind::Boolean { start: Some(false) },
+            Kind::Enumeration {
+                declared: &FILTER_INIT,
+                start: Some(1),
+            },
             Slot::new(
-                |m: &Self| Ok(m.cfg.filter_init == FilterInit::Zero),
+                |m: &Self| {
+                    Ok(match m.cfg.filter_init {
+                        FilterInit::FirstMeasurement => 1,
+                        FilterInit::Zero => 2,
+                    })
+                },
                 |m: &mut Self, v| {
-                    m.cfg.filter_init = if v {
+                    m.cfg.filter_init = if v == 2 {
                         FilterInit::Zero
                     } else {
                         FilterInit::FirstMeasurement
@@ -342,7 +384,7 @@ pub fn info(n: usize) -> ModelInfo {
 fn fmu_error(e: ConfigError) -> ModelError {
     ModelError::parameter(e, |field| match field {
         "setpoint" => "q_d",
-        "sample_period" => "T",
+        "sample_period" => "sample_period",
         f => f,
     })
 }
@@ -475,7 +517,7 @@ impl<const N: usize> Model for OfpidController<N> {
             return Err(ModelError::TooMuchWork {
                 units,
                 what: "samples",
-                param: "T",
+                param: "sample_period",
             });
         }
         // The estimate can be off by one in floating point; the loop is bounded regardless.
@@ -485,7 +527,7 @@ impl<const N: usize> Model for OfpidController<N> {
                 return Err(ModelError::TooMuchWork {
                     units: done as f64,
                     what: "samples",
-                    param: "T",
+                    param: "sample_period",
                 });
             }
             self.held = reg.step_full(&self.q)?;

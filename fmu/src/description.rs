@@ -8,7 +8,7 @@
 
 use crate::logger::Category;
 use crate::model::ModelInfo;
-use crate::variables::{Causality, Kind, Variability, Variable};
+use crate::variables::{Causality, EnumType, Kind, Variability, Variable};
 use std::fmt::Write;
 
 /// Units used by the models, with their SI base-unit exponents.
@@ -111,6 +111,33 @@ fn render(info: &ModelInfo, vars: &[Variable], guid: &str) -> String {
         }
         let _ = writeln!(w, "  </UnitDefinitions>");
     }
+    let mut types: Vec<&EnumType> = Vec::new();
+    for v in vars {
+        if let Kind::Enumeration { declared, .. } = v.kind {
+            if !types.iter().any(|t| t.name == declared.name) {
+                types.push(declared);
+            }
+        }
+    }
+    if !types.is_empty() {
+        let _ = writeln!(w, "  <TypeDefinitions>");
+        for t in types {
+            let _ = writeln!(w, r#"    <SimpleType name="{}">"#, esc(t.name));
+            let _ = writeln!(w, "      <Enumeration>");
+            for (i, (name, description)) in t.items.iter().enumerate() {
+                let _ = writeln!(
+                    w,
+                    r#"        <Item name="{}" value="{}" description="{}"/>"#,
+                    esc(name),
+                    i + 1,
+                    esc(description)
+                );
+            }
+            let _ = writeln!(w, "      </Enumeration>");
+            let _ = writeln!(w, "    </SimpleType>");
+        }
+        let _ = writeln!(w, "  </TypeDefinitions>");
+    }
     let _ = writeln!(w, "  <LogCategories>");
     for c in Category::ALL {
         let _ = writeln!(
@@ -166,6 +193,15 @@ fn render(info: &ModelInfo, vars: &[Variable], guid: &str) -> String {
             Kind::Boolean { start } => {
                 format!(
                     "<Boolean{}/>",
+                    start
+                        .map(|s| format!(r#" start="{s}""#))
+                        .unwrap_or_default()
+                )
+            }
+            Kind::Enumeration { declared, start } => {
+                format!(
+                    r#"<Enumeration declaredType="{}"{}/>"#,
+                    esc(declared.name),
                     start
                         .map(|s| format!(r#" start="{s}""#))
                         .unwrap_or_default()
@@ -299,7 +335,13 @@ mod tests {
         for gain in ["theta6", "theta7"] {
             assert_eq!(times(unit_of(&arm, gain), "rad/s"), torque, "{gain}");
         }
-        for name in ["theta4", "theta5", "theta8", "theta9", "theta8_negative"] {
+        for name in [
+            "theta4",
+            "theta5",
+            "theta8_positive",
+            "theta9",
+            "theta8_negative",
+        ] {
             assert_eq!(exponents(unit_of(&arm, name)), torque, "{name}");
         }
     }

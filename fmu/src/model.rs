@@ -68,6 +68,16 @@ pub enum ModelError {
         /// Smallest legal value.
         min: i32,
     },
+    /// An enumeration value that names no item.
+    #[error("{name} = {value}: not one of {items}")]
+    NotAnItem {
+        /// Variable name.
+        name: String,
+        /// The refused value.
+        value: i32,
+        /// The items, `1 = name, ...`.
+        items: String,
+    },
     /// A stored value that does not fit the variable's FMI type.
     #[error("{name} = {value} does not fit an Integer")]
     OutOfRange {

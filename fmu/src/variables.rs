@@ -68,6 +68,24 @@ pub enum Kind {
         /// Start value.
         start: Option<bool>,
     },
+    /// `<Enumeration declaredType=...>`: an Integer (`fmi2GetInteger`/`fmi2SetInteger`) whose
+    /// values 1..=n name the items of `declared`, as a setting's TOML values do.
+    Enumeration {
+        /// The type and its items.
+        declared: &'static EnumType,
+        /// Start value (1-based item).
+        start: Option<i32>,
+    },
+}
+
+/// An FMI enumeration type: a `<SimpleType>` of `<TypeDefinitions>`; item `i` (0-based) has
+/// the value `i + 1`.
+#[derive(Debug, PartialEq, Eq)]
+pub struct EnumType {
+    /// Type name (`declaredType`).
+    pub name: &'static str,
+    /// Items: name (the setting's TOML value) and description.
+    pub items: &'static [(&'static str, &'static str)],
 }
 
 impl Kind {
@@ -77,6 +95,15 @@ impl Kind {
             Kind::Real { .. } => "Real",
             Kind::Integer { .. } => "Integer",
             Kind::Boolean { .. } => "Boolean",
+            Kind::Enumeration { .. } => "Enumeration",
+        }
+    }
+
+    /// The FMI API type the value goes through: enumerations are Integers.
+    pub fn api_type(&self) -> &'static str {
+        match self {
+            Kind::Enumeration { .. } => "Integer",
+            k => k.type_name(),
         }
     }
 }
@@ -123,6 +150,21 @@ impl Variable {
                 value: v,
                 min,
             }),
+            Kind::Enumeration { declared, .. }
+                if !(1..=declared.items.len() as i32).contains(&v) =>
+            {
+                Err(ModelError::NotAnItem {
+                    name: self.name.clone(),
+                    value: v,
+                    items: declared
+                        .items
+                        .iter()
+                        .enumerate()
+                        .map(|(i, (n, _))| format!("{} = {n}", i + 1))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                })
+            }
             _ => Ok(()),
         }
     }
@@ -337,6 +379,7 @@ impl<M: 'static> Entry<M> {
         match (&self.access, self.var.kind) {
             (Access::Real(s), Kind::Real { start: Some(v), .. }) => s.set(m, v),
             (Access::Integer(s), Kind::Integer { start: Some(v), .. }) => s.set(m, v),
+            (Access::Integer(s), Kind::Enumeration { start: Some(v), .. }) => s.set(m, v),
             (Access::Boolean(s), Kind::Boolean { start: Some(v) }) => s.set(m, v),
             _ => Ok(()),
         }
@@ -410,7 +453,7 @@ impl<M> TableBuilder<M> {
         let vr = self.vars.len() as u32;
         let name = name.into();
         let access = access.into();
-        assert_eq!(access.type_name(), kind.type_name(), "variable {name}");
+        assert_eq!(access.type_name(), kind.api_type(), "variable {name}");
         assert_eq!(
             access.settable(),
             causality != Causality::Output,
@@ -485,6 +528,8 @@ mod tests {
                 Kind::Real { start, .. } => v.set(&mut m, start.unwrap() + 0.5 + i as f64).unwrap(),
                 Kind::Integer { start, .. } => v.set(&mut m, start.unwrap() + 3).unwrap(),
                 Kind::Boolean { start } => v.set(&mut m, !start.unwrap()).unwrap(),
+                // the other item than the start
+                Kind::Enumeration { start, .. } => v.set(&mut m, 3 - start.unwrap()).unwrap(),
             }
         }
         let mut bytes = Vec::new();
@@ -503,7 +548,7 @@ mod tests {
                 Kind::Real { .. } => {
                     assert_eq!(v.get::<f64>(&back), v.get::<f64>(&m), "{}", v.name)
                 }
-                Kind::Integer { .. } => {
+                Kind::Integer { .. } | Kind::Enumeration { .. } => {
                     assert_eq!(v.get::<i32>(&back), v.get::<i32>(&m), "{}", v.name)
                 }
                 Kind::Boolean { .. } => {

@@ -95,7 +95,7 @@ fn tunable_gains_setpoints_and_limits_act_between_samples() {
     reg.step(&q).unwrap();
     // New gain, new setpoint.
     assert_eq!(
-        i.set_real(&[cvr("kp[1]"), cvr("q_d[2]")], &[50.0, 1.0]),
+        i.set_real(&[cvr("kp[1]"), cvr("setpoint[2]")], &[50.0, 1.0]),
         fmi2OK
     );
     cfg.kp[0] = 50.0;

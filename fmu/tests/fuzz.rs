@@ -183,7 +183,8 @@ fn sequence(seed: u64, trace: &mut Trace) {
                     let s = (api.set_real)(c, vr.as_ptr(), n, v.as_ptr());
                     for (&x, &y) in vr.iter().zip(&v) {
                         let name = vars.get(x as usize).map(|v| v.name.as_str());
-                        if s == fmi2OK && (name == Some("T") || name == Some("substep")) {
+                        if s == fmi2OK && (name == Some("sample_period") || name == Some("substep"))
+                        {
                             period = y;
                         }
                     }

@@ -215,7 +215,7 @@ fn illegal_call_sequences_are_refused_and_change_nothing() {
         assert_eq!((api.reset)(i.c), fmi2OK);
         i.init_with(|_| {});
         assert_eq!(
-            i.get_real(&[cvr("q_d[2]")]),
+            i.get_real(&[cvr("setpoint[2]")]),
             vec![std::f64::consts::FRAC_PI_2]
         );
     }
@@ -335,10 +335,14 @@ fn outputs_fixed_parameters_and_bad_gains_are_refused() {
     let i = Inst::ready(controller(), "params");
     assert_eq!(i.set_real(&[cvr("tau[1]")], &[1.0]), fmi2Error);
     i.expect_error(&["'tau[1]'", "is an output and cannot be set"]);
-    assert_eq!(i.set_real(&[cvr("T")], &[2e-3]), fmi2Error);
-    i.expect_error(&["'T'", "fixed parameter", "fmi2ExitInitializationMode"]);
-    assert_eq!(i.set_boolean(&[cvr("zoh_filter")], &[true]), fmi2Error);
-    i.expect_error(&["'zoh_filter'", "fixed parameter"]);
+    assert_eq!(i.set_real(&[cvr("sample_period")], &[2e-3]), fmi2Error);
+    i.expect_error(&[
+        "'sample_period'",
+        "fixed parameter",
+        "fmi2ExitInitializationMode",
+    ]);
+    assert_eq!(i.set_integer(&[cvr("discretisation")], &[2]), fmi2Error);
+    i.expect_error(&["'discretisation'", "fixed parameter"]);
     // A tunable gain is validated between steps, naming the FMU variable.
     assert_eq!(i.set_real(&[cvr("kd[2]")], &[-1.0]), fmi2Error);
     i.expect_error(&[
@@ -365,23 +369,23 @@ fn a_bad_parameter_at_exit_initialization_is_refused_and_can_be_fixed() {
     unsafe {
         assert_eq!((api.setup_experiment)(i.c, 0, 0.0, 0.0, 0, 0.0), fmi2OK);
         assert_eq!(
-            i.set_real(&[cvr("T")], &[0.0]),
+            i.set_real(&[cvr("sample_period")], &[0.0]),
             fmi2OK,
             "values are checked together at exit"
         );
         assert_eq!((api.enter_initialization_mode)(i.c), fmi2OK);
         let (s, _) = i.try_get_real(&[cvr("tau[1]")]);
         assert_eq!(s, fmi2Error);
-        i.expect_error(&["cannot read 'tau[1]'", "parameter T = 0"]);
+        i.expect_error(&["cannot read 'tau[1]'", "parameter sample_period = 0"]);
         assert_eq!((api.exit_initialization_mode)(i.c), fmi2Error);
         i.expect_error(&[
             "fmi2ExitInitializationMode",
-            "parameter T = 0",
+            "parameter sample_period = 0",
             "must be finite and > 0",
         ]);
-        assert_eq!(i.set_real(&[cvr("T")], &[2e-3]), fmi2OK);
+        assert_eq!(i.set_real(&[cvr("sample_period")], &[2e-3]), fmi2OK);
         assert_eq!((api.exit_initialization_mode)(i.c), fmi2OK);
-        assert_eq!(i.get_real(&[cvr("T")]), vec![2e-3]);
+        assert_eq!(i.get_real(&[cvr("sample_period")]), vec![2e-3]);
         assert_eq!(i.do_step(0.0, 2e-3), fmi2OK);
     }
 }
@@ -646,4 +650,22 @@ fn arm_refuses_bad_parameters_with_the_field_named() {
         fmi2Error
     );
     i.expect_error(&["'tau[1]'", "not finite"]);
+}
+
+/// The enumerations carry the TOML values of `controller.discretisation` and
+/// `controller.filter_init` as items; a value that names no item is refused, before
+/// initialisation too, and a Boolean call on them is a type error.
+#[test]
+fn enumeration_parameters_take_their_items_only() {
+    let i = Inst::new(controller(), "enums");
+    assert_eq!(i.set_integer(&[cvr("discretisation")], &[2]), fmi2OK);
+    assert_eq!(i.set_integer(&[cvr("filter_init")], &[2]), fmi2OK);
+    assert_eq!(i.set_integer(&[cvr("filter_init")], &[3]), fmi2Error);
+    i.expect_error(&["filter_init = 3", "1 = first-measurement, 2 = zero"]);
+    assert_eq!(i.set_integer(&[cvr("discretisation")], &[0]), fmi2Error);
+    i.expect_error(&[
+        "discretisation = 0",
+        "1 = forward-euler, 2 = zero-order-hold",
+    ]);
+    assert_eq!(i.set_boolean(&[cvr("discretisation")], &[true]), fmi2Error);
 }

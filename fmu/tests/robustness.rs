@@ -42,9 +42,9 @@ fn steps_of_unbounded_work_are_refused_not_run() {
         assert_eq!(i.do_step(0.0, 1e-3), fmi2OK, "and the instance goes on");
     }
     let c = Inst::new(controller(), "tiny T");
-    c.init_with(|i| assert_eq!(i.set_real(&[cvr("T")], &[1e-300]), fmi2OK));
+    c.init_with(|i| assert_eq!(i.set_real(&[cvr("sample_period")], &[1e-300]), fmi2OK));
     assert_eq!(c.do_step(0.0, 1e-3), fmi2Error);
-    c.expect_error(&["samples", "larger T"]);
+    c.expect_error(&["samples", "larger sample_period"]);
     let a = Inst::new(arm(), "tiny substep");
     a.init_with(|i| assert_eq!(i.set_real(&[avr("substep")], &[1e-300]), fmi2OK));
     assert_eq!(a.do_step(0.0, 1e-3), fmi2Error);

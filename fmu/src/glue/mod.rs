@@ -105,7 +105,7 @@ impl<M: Model> Instance<M> {
         let Some(v) = self.table.get(vr as usize) else {
             return refused(format!("{}: unknown value reference {vr}", f.c_name()));
         };
-        if v.kind.type_name() != want {
+        if v.kind.api_type() != want {
             return refused(format!(
                 "{}: value reference {vr} ('{}') is a {} variable, not {want}",
                 f.c_name(),
