@@ -125,7 +125,7 @@ def test_arm_outputs_have_no_direct_feedthrough(arm_fmu):
         assert u.dependencies == [], u.variable.name
     init = {u.variable.name: names(u.dependencies) for u in md.initialUnknowns}
     assert init["q[1]"] == ["initial_q[1]"] and init["qdot[2]"] == ["initial_dq[2]"]
-    assert init["q_meas[1]"] == ["noise", "initial_q[1]", "seed"]
+    assert init["q_meas[1]"] == ["initial_q[1]", "noise", "seed"]
     # the seed's legal range is declared, so an importer can check it before instantiating
     seed = next(v for v in md.modelVariables if v.name == "seed")
     assert seed.type == "Integer" and int(seed.min) == 0
