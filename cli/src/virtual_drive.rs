@@ -31,7 +31,12 @@ pub struct VirtualDriveArgs {
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     pub fault_at: Option<f64>,
     /// Drop this fraction of TPDOs (0..=1).
-    #[arg(long, value_name = "F", default_value_t = 0.0, allow_hyphen_values = true)]
+    #[arg(
+        long,
+        value_name = "F",
+        default_value_t = 0.0,
+        allow_hyphen_values = true
+    )]
     pub fault_drop: f64,
     /// Send TPDOs this many microseconds after SYNC [us].
     #[arg(long, value_name = "US", default_value_t = 0)]
