@@ -210,7 +210,8 @@ struct TradeoffArgs {
     /// Simulated time per case [s].
     #[arg(long, default_value_t = 120.0)]
     duration: f64,
-    /// RK4 substep [s] (default: the configuration's).
+    /// Integrate with fixed RK4 substeps of at most this [s] (default: the configuration's
+    /// integrator, adaptive unless it sets integrator = "fixed-rk4").
     #[arg(long)]
     substep: Option<f64>,
 }
@@ -615,7 +616,7 @@ fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
     let mut settings = base.simulation;
     settings.duration = a.duration;
     if let Some(h) = a.substep {
-        settings.substep = h;
+        settings = settings.fixed_rk4(h);
     }
     println!(
         "ofpid gains tradeoff: certified gains for q_d = [{:.4}, {:.4}] rad from q0 = [{:.4}, {:.4}] rad, {} s simulated on [plant] (Coulomb friction {})",

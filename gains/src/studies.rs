@@ -38,7 +38,7 @@ pub struct ConvergenceRun<const N: usize> {
 }
 
 /// Runs `cfg` on `plant` from `initial` (the regulator's filter starts from the first
-/// measurement, `v(0) = 0`) for at most `horizon` seconds with RK4 substep `substep`, without
+/// measurement, `v(0) = 0`) for at most `horizon` seconds with fixed RK4 substep `substep`, without
 /// storing a trace. It stops early once the robot is at rest at the equilibrium, i.e.
 /// `|dq| < tol/10`, `|q'| < tol/10` rad/s and `|tau - G(q)| < 1e-3 (1 + |G(q)|)` N m on every
 /// joint: there the linearisation's exponential stability keeps it within `tol`.
@@ -54,8 +54,9 @@ pub fn convergence_run<P: Plant<N>, const N: usize>(
         duration: horizon,
         initial_q: initial.q,
         initial_dq: initial.dq,
-        substep,
-    };
+        ..SimSettings::default()
+    }
+    .fixed_rk4(substep);
     let mut cl = ClosedLoop::from_config(
         cfg,
         plant,

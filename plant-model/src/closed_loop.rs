@@ -14,7 +14,7 @@ use crate::actuator::{Actuator, ActuatorConfig};
 use crate::error::{finite, positive, SimError};
 use crate::metrics::Metrics;
 use crate::plant::Plant;
-use crate::robot::{PlantState, RobotSim, DEFAULT_SUBSTEP};
+use crate::robot::{Integrator, PlantState, RobotSim, DEFAULT_SUBSTEP, DEFAULT_TOLERANCE};
 use crate::sensor::{Sensor, SensorConfig};
 use crate::Vector;
 use ofpid_core::{Regulator, RegulatorConfig};
@@ -35,9 +35,31 @@ pub struct SimSettings<const N: usize> {
     /// Initial joint velocities (rad/s); default 0.
     #[serde(default = "Vector::zeros")]
     pub initial_dq: Vector<N>,
-    /// Maximum RK4 substep inside each sampling period (s); default 10 us.
+    /// How the robot is integrated over each sampling period; default adaptive.
+    #[serde(default)]
+    pub integrator: IntegratorKind,
+    /// Local error tolerance of the adaptive integrator (rad); default 1e-10.
+    #[serde(default = "default_tolerance")]
+    pub tolerance: f64,
+    /// Maximum RK4 substep of the fixed-rk4 integrator inside each sampling period (s);
+    /// default 10 us.
     #[serde(default = "default_substep")]
     pub substep: f64,
+}
+
+/// `[simulation] integrator`: which integrator [`SimSettings::integrator`] builds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IntegratorKind {
+    /// `"adaptive"`: Dormand-Prince 5(4) with step-size control at `tolerance`.
+    #[default]
+    Adaptive,
+    /// `"fixed-rk4"`: classical RK4 in equal substeps of at most `substep`.
+    FixedRk4,
+}
+
+fn default_tolerance() -> f64 {
+    DEFAULT_TOLERANCE
 }
 
 fn default_duration() -> f64 {
@@ -54,6 +76,8 @@ impl<const N: usize> Default for SimSettings<N> {
             duration: 10.0,
             initial_q: Vector::zeros(),
             initial_dq: Vector::zeros(),
+            integrator: IntegratorKind::Adaptive,
+            tolerance: DEFAULT_TOLERANCE,
             substep: DEFAULT_SUBSTEP,
         }
     }
@@ -65,7 +89,30 @@ impl<const N: usize> SimSettings<N> {
         positive("duration", None, self.duration)?;
         finite("initial_q", self.initial_q.as_slice())?;
         finite("initial_dq", self.initial_dq.as_slice())?;
+        positive("tolerance", None, self.tolerance)?;
         positive("substep", None, self.substep)
+    }
+
+    /// The integrator these settings select (`tolerance` or `substep` with it).
+    pub fn integrator(&self) -> Integrator {
+        match self.integrator {
+            IntegratorKind::Adaptive => Integrator::Adaptive {
+                tolerance: self.tolerance,
+            },
+            IntegratorKind::FixedRk4 => Integrator::FixedRk4 {
+                substep: self.substep,
+            },
+        }
+    }
+
+    /// The same settings with fixed RK4 substeps of at most `substep` (s): the integrator of
+    /// [`RobotSim::new`], e.g. to compare with the FMU arm.
+    pub fn fixed_rk4(self, substep: f64) -> Self {
+        Self {
+            integrator: IntegratorKind::FixedRk4,
+            substep,
+            ..self
+        }
     }
 
     /// The initial plant state.
@@ -127,8 +174,8 @@ impl<P: Plant<N>, const N: usize> ClosedLoop<P, N> {
         settings
             .validate()
             .map_err(SimError::config("simulation"))?;
-        let robot =
-            RobotSim::new(plant, settings.initial_state())?.with_substep(settings.substep)?;
+        let robot = RobotSim::new(plant, settings.initial_state())?
+            .with_integrator(settings.integrator())?;
         Ok(Self::new(regulator, robot, sensor, actuator))
     }
 

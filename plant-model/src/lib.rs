@@ -3,8 +3,10 @@
 //! * [`Plant`]: the rigid-body contract of an `N`-joint robot (`M`, `C`, `G`, `U`, `D`,
 //!   Coulomb levels), and [`TwoLinkArm`], the paper's example arm with Table I
 //!   ([`ArmParams`]) as defaults.
-//! * [`RobotSim`]: fixed-step RK4 with substeps (10 us by default) under a torque held over
-//!   each step, Coulomb friction with exact stiction, and a brake. [`ArmSim`] is the arm's.
+//! * [`RobotSim`]: integration under a torque held over each step ([`Integrator`]: fixed-step
+//!   RK4 with substeps, 10 us by default, or adaptive Dormand-Prince 5(4) at a tolerance, the
+//!   default of [`SimSettings`]), Coulomb friction with exact stiction (stops and breakaways
+//!   located as events), and a brake. [`ArmSim`] is the arm's.
 //! * [`Sensor`] (seeded uniform noise, encoder quantisation) and [`Actuator`] (torque
 //!   quantisation, delay in samples).
 //! * [`ClosedLoop`] and [`simulate`]: regulator + robot + sensor + actuator, sample by sample,
@@ -24,11 +26,13 @@ pub mod trace;
 
 pub use actuator::{Actuator, ActuatorConfig};
 pub use arm::{ArmParams, TwoLinkArm};
-pub use closed_loop::{simulate, ClosedLoop, SimResult, SimSettings};
+pub use closed_loop::{simulate, ClosedLoop, IntegratorKind, SimResult, SimSettings};
 pub use error::SimError;
 pub use metrics::{Metrics, MetricsAccumulator};
 pub use plant::{Coulomb, Plant};
-pub use robot::{PlantState, RobotSim, DEFAULT_SUBSTEP};
+pub use robot::{
+    Integrator, PlantState, RobotSim, DEFAULT_SUBSTEP, DEFAULT_TOLERANCE, VELOCITY_ERROR_TIME,
+};
 pub use sensor::{Sensor, SensorConfig};
 pub use trace::{Sample, Trace};
 

@@ -1,8 +1,15 @@
 //! [`RobotSim`]: integrates a [`Plant`] with exact stiction, a zero-order-hold torque and an
 //! optional brake.
 //!
-//! `advance(tau, h)` holds `tau` constant over `h` and takes fixed RK4 substeps of at most
-//! `max_substep` (default [`DEFAULT_SUBSTEP`] = 10 us).
+//! `advance(tau, h)` holds `tau` constant over `h` and integrates with the sim's [`Integrator`]:
+//!
+//! * [`Integrator::FixedRk4`] (what [`RobotSim::new`] and [`RobotSim::with_substep`] give):
+//!   `ceil(h / substep)` equal classical RK4 substeps, default [`DEFAULT_SUBSTEP`] = 10 us;
+//! * [`Integrator::Adaptive`] (what `[simulation]` selects by default): the Dormand-Prince
+//!   5(4) embedded pair with step-size control on the error estimate, `max_i |e_q,i|` (rad)
+//!   and `max_i |e_q',i|` times [`VELOCITY_ERROR_TIME`] (s) kept below the tolerance per step.
+//!   Steps never cross the end of `h` (the torque changes there); the step size is carried
+//!   from one `advance` to the next.
 //!
 //! # Coulomb friction and stiction
 //!
@@ -18,7 +25,12 @@
 //!   largest excess first, until the stuck set is consistent);
 //! * a sliding joint whose velocity reaches zero within a substep is an event: the crossing time
 //!   is located (Illinois root finding on the RK4 step length), the joint's velocity is set to
-//!   exactly zero, the modes are chosen again and the rest of the substep is integrated.
+//!   exactly zero, the modes are chosen again and the rest of the substep is integrated;
+//! * with the adaptive integrator (steps up to a whole `h`), a stuck joint whose holding torque
+//!   leaves `[-negative_i, +positive_i]` within an accepted step (the other joints moving) is
+//!   an event too: the breakaway time is located the same way (on the Dormand-Prince step
+//!   length) and the joint is released there. Velocity zero crossings are located on the
+//!   Dormand-Prince step length.
 //!
 //! So a joint at rest stays *exactly* at rest (bit for bit) while its holding torque is within
 //! its level, and there is no `sgn(0)` chatter. A braked joint is stuck with an unlimited level.
@@ -28,8 +40,53 @@ use crate::plant::Plant;
 use crate::{Matrix, Vector};
 use serde::{Deserialize, Serialize};
 
-/// Default maximum integration substep (s): 10 us.
+/// Default maximum integration substep (s) of [`Integrator::FixedRk4`]: 10 us.
 pub const DEFAULT_SUBSTEP: f64 = 1e-5;
+
+/// Default tolerance (rad) of [`Integrator::Adaptive`]: over 10 s of the paper's example
+/// (with and without Coulomb friction) `q` stays within 1e-9 rad of a converged solution.
+pub const DEFAULT_TOLERANCE: f64 = 1e-10;
+
+/// Time scale (s) that turns a velocity error (rad/s) into the position error (rad) it is
+/// compared with in [`Integrator::Adaptive`]'s error norm.
+pub const VELOCITY_ERROR_TIME: f64 = 1e-3;
+
+/// How [`RobotSim::advance`] integrates over a step in which the torque is held.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Integrator {
+    /// Classical RK4 in `ceil(h / substep)` equal substeps of at most `substep` (s).
+    FixedRk4 {
+        /// Largest substep (s), finite and > 0.
+        substep: f64,
+    },
+    /// Dormand-Prince 5(4) with step-size control: the local error estimate of every step,
+    /// `max_i max(|e_q,i|, VELOCITY_ERROR_TIME |e_q',i|)`, is at most `tolerance` (rad).
+    Adaptive {
+        /// Local error tolerance per step (rad), finite and > 0.
+        tolerance: f64,
+    },
+}
+
+impl Default for Integrator {
+    /// The adaptive integrator at [`DEFAULT_TOLERANCE`].
+    fn default() -> Self {
+        Integrator::Adaptive {
+            tolerance: DEFAULT_TOLERANCE,
+        }
+    }
+}
+
+impl Integrator {
+    /// Checks the setting; the error names the field (`substep` or `tolerance`).
+    pub fn validate(&self) -> Result<(), ofpid_core::ConfigError> {
+        match *self {
+            Integrator::FixedRk4 { substep } => crate::error::positive("substep", None, substep),
+            Integrator::Adaptive { tolerance } => {
+                crate::error::positive("tolerance", None, tolerance)
+            }
+        }
+    }
+}
 
 /// Mechanical state of an `N`-joint robot: positions (rad) and velocities (rad/s).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -75,33 +132,113 @@ enum Mode {
 /// substep is integrated without event location.
 const MAX_EVENTS_PER_JOINT: usize = 4;
 
-/// A robot plant being integrated: the model, its state, the substep and the brake.
+/// Most events (zero crossings, breakaways) per joint the adaptive integrator locates inside
+/// one `advance` before it integrates the rest without event location.
+const MAX_ADAPTIVE_EVENTS_PER_JOINT: usize = 64;
+
+// Dormand-Prince 5(4) coefficients (nodes c2..c7; c7 = 1 is the step's end).
+const A21: f64 = 1.0 / 5.0;
+const A31: f64 = 3.0 / 40.0;
+const A32: f64 = 9.0 / 40.0;
+const A41: f64 = 44.0 / 45.0;
+const A42: f64 = -56.0 / 15.0;
+const A43: f64 = 32.0 / 9.0;
+const A51: f64 = 19372.0 / 6561.0;
+const A52: f64 = -25360.0 / 2187.0;
+const A53: f64 = 64448.0 / 6561.0;
+const A54: f64 = -212.0 / 729.0;
+const A61: f64 = 9017.0 / 3168.0;
+const A62: f64 = -355.0 / 33.0;
+const A63: f64 = 46732.0 / 5247.0;
+const A64: f64 = 49.0 / 176.0;
+const A65: f64 = -5103.0 / 18656.0;
+// fifth-order weights (b2 = 0), also the seventh stage's row (first same as last)
+const B1: f64 = 35.0 / 384.0;
+const B3: f64 = 500.0 / 1113.0;
+const B4: f64 = 125.0 / 192.0;
+const B5: f64 = -2187.0 / 6784.0;
+const B6: f64 = 11.0 / 84.0;
+// fifth minus fourth order weights: the local error estimate
+const E1: f64 = 71.0 / 57600.0;
+const E3: f64 = -71.0 / 16695.0;
+const E4: f64 = 71.0 / 1920.0;
+const E5: f64 = -17253.0 / 339200.0;
+const E6: f64 = 22.0 / 525.0;
+const E7: f64 = -1.0 / 40.0;
+
+/// One Dormand-Prince step: the fifth-order state, the error norm (rad), and the seventh
+/// stage's acceleration and holding torque (at the new state).
+#[derive(Debug, Clone, Copy)]
+struct DpStep<const N: usize> {
+    x: PlantState<N>,
+    err: f64,
+    acc: Vector<N>,
+    hold: Vector<N>,
+}
+
+/// An event located inside an accepted adaptive step.
+#[derive(Debug, Clone, Copy)]
+enum Event {
+    /// Joint `0`'s velocity reaches zero.
+    Stop(usize),
+    /// Joint `0` breaks away, sliding with friction torque `1` (N m, signed).
+    Breakaway(usize, f64),
+}
+
+/// A robot plant being integrated: the model, its state, the integrator and the brake.
 #[derive(Debug, Clone)]
 pub struct RobotSim<P, const N: usize> {
     plant: P,
     state: PlantState<N>,
-    max_substep: f64,
+    integrator: Integrator,
+    /// The adaptive integrator's next step size (s); infinite = try a whole `advance`.
+    next_step: f64,
     brake: [bool; N],
 }
 
 impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
-    /// A simulator of `plant` starting from `state`, with the default 10 us substep and the
-    /// brake released.
+    /// A simulator of `plant` starting from `state`, with fixed RK4 substeps of 10 us
+    /// ([`DEFAULT_SUBSTEP`]) and the brake released.
     pub fn new(plant: P, state: PlantState<N>) -> Result<Self, SimError> {
         let mut sim = Self {
             plant,
             state: PlantState::default(),
-            max_substep: DEFAULT_SUBSTEP,
+            integrator: Integrator::FixedRk4 {
+                substep: DEFAULT_SUBSTEP,
+            },
+            next_step: f64::INFINITY,
             brake: [false; N],
         };
         sim.set_state(state)?;
         Ok(sim)
     }
 
-    /// The same simulator with maximum substep `h` (s).
+    /// The same simulator with fixed RK4 substeps of at most `h` (s).
     pub fn with_substep(mut self, h: f64) -> Result<Self, SimError> {
         self.set_max_substep(h)?;
         Ok(self)
+    }
+
+    /// The same simulator with `integrator`.
+    pub fn with_integrator(mut self, integrator: Integrator) -> Result<Self, SimError> {
+        self.set_integrator(integrator)?;
+        Ok(self)
+    }
+
+    /// The integrator.
+    pub fn integrator(&self) -> Integrator {
+        self.integrator
+    }
+
+    /// Sets the integrator (validated; errors name `[simulation] substep` or `tolerance`)
+    /// and restarts the adaptive step-size control.
+    pub fn set_integrator(&mut self, integrator: Integrator) -> Result<(), SimError> {
+        integrator
+            .validate()
+            .map_err(SimError::config("simulation"))?;
+        self.integrator = integrator;
+        self.next_step = f64::INFINITY;
+        Ok(())
     }
 
     /// The robot model.
@@ -119,12 +256,15 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
         self.state
     }
 
-    /// Replaces the state; refused if not finite. Braked joints keep zero velocity.
+    /// Replaces the state; refused if not finite. Braked joints keep zero velocity. The
+    /// adaptive step-size control restarts (so a run continued from a restored state does not
+    /// depend on the run it was saved from).
     pub fn set_state(&mut self, state: PlantState<N>) -> Result<(), SimError> {
         let cfg = SimError::config("state");
         finite("q", state.q.as_slice()).map_err(cfg)?;
         finite("dq", state.dq.as_slice()).map_err(SimError::config("state"))?;
         self.state = state;
+        self.next_step = f64::INFINITY;
         self.hold_braked();
         Ok(())
     }
@@ -139,16 +279,17 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
         self.state.dq
     }
 
-    /// Maximum integration substep (s).
-    pub fn max_substep(&self) -> f64 {
-        self.max_substep
+    /// Maximum integration substep (s) of the fixed RK4 integrator; `None` when adaptive.
+    pub fn max_substep(&self) -> Option<f64> {
+        match self.integrator {
+            Integrator::FixedRk4 { substep } => Some(substep),
+            Integrator::Adaptive { .. } => None,
+        }
     }
 
-    /// Sets the maximum integration substep (s); must be finite and > 0.
+    /// Selects fixed RK4 with maximum substep `h` (s); must be finite and > 0.
     pub fn set_max_substep(&mut self, h: f64) -> Result<(), SimError> {
-        crate::error::positive("substep", None, h).map_err(SimError::config("simulation"))?;
-        self.max_substep = h;
-        Ok(())
+        self.set_integrator(Integrator::FixedRk4 { substep: h })
     }
 
     /// Engages (`true`) or releases the brake on every joint. An engaged brake stops its
@@ -189,8 +330,9 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
         self.eval(&self.state.q, &self.state.dq, tau, &modes).0
     }
 
-    /// Advances the robot by `h` (s) with the torque `tau` (N m) held constant, in
-    /// `ceil(h / max_substep)` equal RK4 substeps. On error the state is unchanged.
+    /// Advances the robot by `h` (s) with the torque `tau` (N m) held constant: in
+    /// `ceil(h / substep)` equal RK4 substeps, or in adaptive Dormand-Prince steps (see the
+    /// module docs). On error the state is unchanged.
     pub fn advance(&mut self, tau: &Vector<N>, h: f64) -> Result<(), SimError> {
         if !(h.is_finite() && h > 0.0) {
             return Err(SimError::BadStep(h));
@@ -198,13 +340,25 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
         if let Some(joint) = tau.iter().position(|t| !t.is_finite()) {
             return Err(SimError::NonFiniteTorque { joint });
         }
-        // The small slack keeps e.g. 1e-3 / 1e-5 = 100.00000000000001 at 100 substeps.
-        let n = ((h / self.max_substep) * (1.0 - 1e-12)).ceil().max(1.0);
-        let hs = h / n;
-        let mut x = self.state;
-        for _ in 0..n as u64 {
-            x = self.substep(x, tau, hs);
-        }
+        let x = match self.integrator {
+            Integrator::FixedRk4 { substep } => {
+                // The small slack keeps e.g. 1e-3 / 1e-5 = 100.00000000000001 at 100 substeps.
+                let n = ((h / substep) * (1.0 - 1e-12)).ceil().max(1.0);
+                let hs = h / n;
+                let mut x = self.state;
+                for _ in 0..n as u64 {
+                    x = self.substep(x, tau, hs);
+                }
+                x
+            }
+            Integrator::Adaptive { tolerance } => {
+                let (x, next) = self.adaptive(tau, h, tolerance)?;
+                if x.is_finite() {
+                    self.next_step = next;
+                }
+                x
+            }
+        };
         if !x.is_finite() {
             return Err(SimError::Diverged);
         }
@@ -255,6 +409,17 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
 
     /// Friction modes at state `x` under `tau` (see the module docs).
     fn modes(&self, x: &PlantState<N>, tau: &Vector<N>) -> [Mode; N] {
+        self.modes_releasing(x, tau, None)
+    }
+
+    /// [`Self::modes`], with joint `release.0` (at rest) taken as sliding with friction torque
+    /// `release.1` from the start: a located breakaway.
+    fn modes_releasing(
+        &self,
+        x: &PlantState<N>,
+        tau: &Vector<N>,
+        release: Option<(usize, f64)>,
+    ) -> [Mode; N] {
         let cf = self.plant.coulomb_friction();
         let mut modes = [Mode::Sliding(0.0); N];
         for (i, mode) in modes.iter_mut().enumerate() {
@@ -270,6 +435,11 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
             } else {
                 Mode::Sliding(0.0)
             };
+        }
+        if let Some((i, f)) = release {
+            if !self.brake[i] && modes[i] == Mode::Stuck {
+                modes[i] = Mode::Sliding(f);
+            }
         }
         for _ in 0..N {
             let held_by_friction = (0..N).any(|i| modes[i] == Mode::Stuck && !self.brake[i]);
@@ -380,37 +550,220 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
     ) -> f64 {
         let sign = x.dq[i].signum();
         let g = |s: f64| self.rk4(x, tau, modes, s).dq[i] * sign;
-        let (mut lo, mut glo) = (0.0, x.dq[i].abs());
-        let (mut hi, mut ghi) = (h, g(h));
-        let mut side = 0i8;
-        for _ in 0..60 {
-            if ghi == 0.0 || hi - lo <= 1e-14 * h {
-                break;
-            }
-            let s = (lo * ghi - hi * glo) / (ghi - glo);
-            let s = if s > lo && s < hi { s } else { 0.5 * (lo + hi) };
-            let gs = g(s);
-            if gs > 0.0 {
-                lo = s;
-                glo = gs;
-                if side == -1 {
-                    ghi *= 0.5;
-                }
-                side = -1;
-            } else {
-                hi = s;
-                ghi = gs;
-                if side == 1 {
-                    glo *= 0.5;
-                }
-                side = 1;
-            }
-            if gs.abs() <= 1e-15 {
-                break;
+        locate(h, x.dq[i].abs(), g(h), g)
+    }
+
+    /// One Dormand-Prince 5(4) step of length `h` with fixed modes from `x`, whose
+    /// acceleration under these modes is `a1`; `tolerance` (rad) scales the error norm.
+    fn dp5(
+        &self,
+        x: &PlantState<N>,
+        tau: &Vector<N>,
+        modes: &[Mode; N],
+        a1: &Vector<N>,
+        h: f64,
+        tolerance: f64,
+    ) -> DpStep<N> {
+        let f = |q: &Vector<N>, v: &Vector<N>| self.eval(q, v, tau, modes).0;
+        let (q0, v0) = (x.q, x.dq);
+        let v1 = v0;
+        let a1 = *a1;
+        let q2 = q0 + v1 * (h * A21);
+        let v2 = v0 + a1 * (h * A21);
+        let a2 = f(&q2, &v2);
+        let q3 = q0 + (v1 * A31 + v2 * A32) * h;
+        let v3 = v0 + (a1 * A31 + a2 * A32) * h;
+        let a3 = f(&q3, &v3);
+        let q4 = q0 + (v1 * A41 + v2 * A42 + v3 * A43) * h;
+        let v4 = v0 + (a1 * A41 + a2 * A42 + a3 * A43) * h;
+        let a4 = f(&q4, &v4);
+        let q5 = q0 + (v1 * A51 + v2 * A52 + v3 * A53 + v4 * A54) * h;
+        let v5 = v0 + (a1 * A51 + a2 * A52 + a3 * A53 + a4 * A54) * h;
+        let a5 = f(&q5, &v5);
+        let q6 = q0 + (v1 * A61 + v2 * A62 + v3 * A63 + v4 * A64 + v5 * A65) * h;
+        let v6 = v0 + (a1 * A61 + a2 * A62 + a3 * A63 + a4 * A64 + a5 * A65) * h;
+        let a6 = f(&q6, &v6);
+        let mut q7 = q0 + (v1 * B1 + v3 * B3 + v4 * B4 + v5 * B5 + v6 * B6) * h;
+        let mut v7 = v0 + (a1 * B1 + a3 * B3 + a4 * B4 + a5 * B5 + a6 * B6) * h;
+        for (i, mode) in modes.iter().enumerate() {
+            if *mode == Mode::Stuck {
+                q7[i] = q0[i];
+                v7[i] = 0.0;
             }
         }
-        hi
+        let (a7, hold) = self.eval(&q7, &v7, tau, modes);
+        let eq = (v1 * E1 + v3 * E3 + v4 * E4 + v5 * E5 + v6 * E6 + v7 * E7) * h;
+        let ev = (a1 * E1 + a3 * E3 + a4 * E4 + a5 * E5 + a6 * E6 + a7 * E7) * h;
+        let mut err: f64 = 0.0;
+        for i in 0..N {
+            if modes[i] != Mode::Stuck {
+                err = err.max(eq[i].abs()).max(ev[i].abs() * VELOCITY_ERROR_TIME);
+            }
+        }
+        // NaN stays NaN (max would drop it): the caller reports divergence.
+        if eq.iter().chain(ev.iter()).any(|e| e.is_nan()) {
+            err = f64::NAN;
+        }
+        DpStep {
+            x: PlantState { q: q7, dq: v7 },
+            err: err / tolerance,
+            acc: a7,
+            hold,
+        }
     }
+
+    /// The adaptive integration over `h` (s) under `tau`: the new state and the next step
+    /// size (s). Steps end exactly at `h`.
+    fn adaptive(
+        &self,
+        tau: &Vector<N>,
+        h: f64,
+        tolerance: f64,
+    ) -> Result<(PlantState<N>, f64), SimError> {
+        let cf = self.plant.coulomb_friction();
+        let mut x = self.state;
+        let mut next = self.next_step;
+        let mut left = h;
+        let mut events = 0;
+        let mut release = None;
+        // the last accepted step's modes and end acceleration (first same as last)
+        let mut last: Option<([Mode; N], Vector<N>)> = None;
+        while left > 0.0 {
+            let released = release.take();
+            let modes = self.modes_releasing(&x, tau, released);
+            if modes.iter().all(|m| *m == Mode::Stuck) {
+                break;
+            }
+            let a1 = match last.take() {
+                Some((m, a)) if m == modes => a,
+                _ => self.eval(&x.q, &x.dq, tau, &modes).0,
+            };
+            // equal steps over what is left of `h`, none longer than `next`
+            let n = ((left / next) * (1.0 - 1e-12)).ceil().max(1.0);
+            let step = if n <= 1.0 { left } else { left / n };
+            let mut s = self.dp5(&x, tau, &modes, &a1, step, tolerance);
+            if !s.err.is_finite() || !s.x.is_finite() {
+                return Err(SimError::Diverged);
+            }
+            // step-size control: safety factor 0.9, growth between 1/5 and 5 per step
+            let grow = if s.err == 0.0 {
+                5.0
+            } else {
+                (0.9 * s.err.powf(-0.2)).clamp(0.2, 5.0)
+            };
+            next = step * grow;
+            if s.err > 1.0 {
+                if next < 1e-12 * h {
+                    return Err(SimError::Diverged);
+                }
+                last = Some((modes, a1));
+                release = released;
+                continue;
+            }
+            // accepted: the first event inside it, if any
+            let mut first: Option<(f64, Event)> = None;
+            if events < MAX_ADAPTIVE_EVENTS_PER_JOINT * N {
+                for i in 0..N {
+                    let located = match modes[i] {
+                        Mode::Sliding(_)
+                            if cf.has_friction(i)
+                                && x.dq[i] != 0.0
+                                && s.x.dq[i] * x.dq[i].signum() <= 0.0 =>
+                        {
+                            let sign = x.dq[i].signum();
+                            let g = |t: f64| {
+                                self.dp5(&x, tau, &modes, &a1, t, tolerance).x.dq[i] * sign
+                            };
+                            Some((
+                                locate(step, x.dq[i].abs(), s.x.dq[i] * sign, g),
+                                Event::Stop(i),
+                            ))
+                        }
+                        Mode::Stuck if !self.brake[i] => {
+                            let (pos, neg) = (cf.positive[i], cf.negative[i]);
+                            let hold0 = self.eval(&x.q, &x.dq, tau, &modes).1[i];
+                            let (dir, f) = if s.hold[i] > pos {
+                                (1.0, pos)
+                            } else if s.hold[i] < -neg {
+                                (-1.0, -neg)
+                            } else {
+                                continue;
+                            };
+                            // margin to the level in the direction of the excess
+                            let level = f * dir;
+                            let g = |t: f64| {
+                                level - dir * self.dp5(&x, tau, &modes, &a1, t, tolerance).hold[i]
+                            };
+                            let g0 = (level - dir * hold0).max(0.0);
+                            let g1 = level - dir * s.hold[i];
+                            Some((locate(step, g0, g1, g), Event::Breakaway(i, f)))
+                        }
+                        _ => None,
+                    };
+                    if let Some((t, e)) = located {
+                        if !matches!(first, Some((t0, _)) if t0 <= t) {
+                            first = Some((t, e));
+                        }
+                    }
+                }
+            }
+            match first {
+                None => {
+                    x = s.x;
+                    last = Some((modes, s.acc));
+                    left = if step == left { 0.0 } else { left - step };
+                }
+                Some((t, event)) => {
+                    events += 1;
+                    if t < step {
+                        s = self.dp5(&x, tau, &modes, &a1, t, tolerance);
+                    }
+                    x = s.x;
+                    match event {
+                        Event::Stop(i) => x.dq[i] = 0.0,
+                        Event::Breakaway(i, f) => release = Some((i, f)),
+                    }
+                    left = if t >= left { 0.0 } else { left - t };
+                }
+            }
+        }
+        Ok((x, next))
+    }
+}
+
+/// Root of `g` in `(0, h]` by the Illinois method, with `g(0) = g0 > 0 >= g(h) = gh`: the
+/// end of the last bracket, where `g <= 0`.
+fn locate(h: f64, g0: f64, gh: f64, g: impl Fn(f64) -> f64) -> f64 {
+    let (mut lo, mut glo) = (0.0, g0);
+    let (mut hi, mut ghi) = (h, gh);
+    let mut side = 0i8;
+    for _ in 0..60 {
+        if ghi == 0.0 || hi - lo <= 1e-14 * h {
+            break;
+        }
+        let s = (lo * ghi - hi * glo) / (ghi - glo);
+        let s = if s > lo && s < hi { s } else { 0.5 * (lo + hi) };
+        let gs = g(s);
+        if gs > 0.0 {
+            lo = s;
+            glo = gs;
+            if side == -1 {
+                ghi *= 0.5;
+            }
+            side = -1;
+        } else {
+            hi = s;
+            ghi = gs;
+            if side == 1 {
+                glo *= 0.5;
+            }
+            side = 1;
+        }
+        if gs.abs() <= 1e-15 {
+            break;
+        }
+    }
+    hi
 }
 
 /// Solves `a x = b` for symmetric positive definite `a`: closed form for one and two joints,

@@ -65,9 +65,9 @@ fn halving_the_substep_changes_the_closed_loop_by_less_than_1e_9_rad() {
     let run = |substep: f64| {
         let settings = SimSettings {
             duration: 2.0,
-            substep,
             ..Default::default()
-        };
+        }
+        .fixed_rk4(substep);
         simulate(
             &RegulatorConfig::paper(),
             arm,

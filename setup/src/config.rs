@@ -42,7 +42,8 @@ pub struct Config {
     /// Torque actuator: quantisation, limit (N m), delay. With `[can]` the bus defines it.
     #[serde(default)]
     pub actuator: ActuatorConfig<2>,
-    /// Duration (s), initial state (rad, rad/s), integration substep (s).
+    /// Duration (s), initial state (rad, rad/s), integrator (adaptive at a tolerance, or
+    /// fixed RK4 with a substep).
     #[serde(default)]
     pub simulation: SimSettings<2>,
     /// CAN drives (`ofpid drive`, `ofpid virtual-drive`); with it, the simulation models the
@@ -163,7 +164,7 @@ impl Config {
 
 /// Every setting of the file's sections with its meaning, unit and allowed values: the
 /// comments of [`Config::to_commented_toml`] (and of `ofpid preset`).
-pub const SETTINGS: [(&str, &str, &str); 36] = [
+pub const SETTINGS: [(&str, &str, &str); 38] = [
     ("controller", "sample_period", "T: sampling period (s)"),
     (
         "controller",
@@ -301,8 +302,18 @@ pub const SETTINGS: [(&str, &str, &str); 36] = [
     ),
     (
         "simulation",
+        "integrator",
+        "\"adaptive\" (Dormand-Prince 5(4) at `tolerance`, stick-slip located as events) or \"fixed-rk4\" (RK4 substeps of at most `substep`)",
+    ),
+    (
+        "simulation",
+        "tolerance",
+        "local error tolerance per step of the adaptive integrator (rad), > 0",
+    ),
+    (
+        "simulation",
         "substep",
-        "largest RK4 substep inside a period (s), at most T",
+        "largest RK4 substep inside a period of the fixed-rk4 integrator (s), at most T",
     ),
 ];
 

@@ -143,7 +143,7 @@ impl Setup {
         &self.actuator
     }
 
-    /// Duration, initial state and substep.
+    /// Duration, initial state and integrator.
     pub fn simulation(&self) -> &SimSettings<JOINTS> {
         &self.config.simulation
     }
@@ -155,13 +155,14 @@ impl Setup {
         (d / self.period()).round() as u64 + 1
     }
 
-    /// The arm at the configured initial state, integrated with the configured substep.
+    /// The arm at the configured initial state, integrated with the configured integrator
+    /// (`[simulation] integrator`, with its `tolerance` or `substep`).
     pub fn robot(&self) -> RobotSim<TwoLinkArm, JOINTS> {
         let s = &self.config.simulation;
         RobotSim::new(self.arm, s.initial_state())
-            .and_then(|r| r.with_substep(s.substep))
+            .and_then(|r| r.with_integrator(s.integrator()))
             // both were validated in `new`
-            .expect("validated initial state and substep")
+            .expect("validated initial state and integrator")
     }
 
     /// The closed loop at t = 0 with measurement noise amplitude `noise` (rad) instead of
