@@ -550,7 +550,7 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
     ) -> f64 {
         let sign = x.dq[i].signum();
         let g = |s: f64| self.rk4(x, tau, modes, s).dq[i] * sign;
-        locate(h, x.dq[i].abs(), g(h), g)
+        locate(h, x.dq[i].abs(), g(h), false, g)
     }
 
     /// One Dormand-Prince 5(4) step of length `h` with fixed modes from `x`, whose
@@ -675,7 +675,7 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
                                 self.dp5(&x, tau, &modes, &a1, t, tolerance).x.dq[i] * sign
                             };
                             Some((
-                                locate(step, x.dq[i].abs(), s.x.dq[i] * sign, g),
+                                locate(step, x.dq[i].abs(), s.x.dq[i] * sign, true, g),
                                 Event::Stop(i),
                             ))
                         }
@@ -696,7 +696,7 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
                             };
                             let g0 = (level - dir * hold0).max(0.0);
                             let g1 = level - dir * s.hold[i];
-                            Some((locate(step, g0, g1, g), Event::Breakaway(i, f)))
+                            Some((locate(step, g0, g1, true, g), Event::Breakaway(i, f)))
                         }
                         _ => None,
                     };
@@ -732,8 +732,11 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
 }
 
 /// Root of `g` in `(0, h]` by the Illinois method, with `g(0) = g0 > 0 >= g(h) = gh`: the
-/// end of the last bracket, where `g <= 0`.
-fn locate(h: f64, g0: f64, gh: f64, g: impl Fn(f64) -> f64) -> f64 {
+/// end of the last bracket, where `g <= 0`, or with `nearest` the last point where
+/// `|g| <= 1e-15` wherever it lies (the fixed-step integrator keeps the former, its behaviour
+/// since the start; the adaptive one's brackets are a whole step long, where the former can
+/// stop far beyond the root).
+fn locate(h: f64, g0: f64, gh: f64, nearest: bool, g: impl Fn(f64) -> f64) -> f64 {
     let (mut lo, mut glo) = (0.0, g0);
     let (mut hi, mut ghi) = (h, gh);
     let mut side = 0i8;
@@ -760,6 +763,9 @@ fn locate(h: f64, g0: f64, gh: f64, g: impl Fn(f64) -> f64) -> f64 {
             side = 1;
         }
         if gs.abs() <= 1e-15 {
+            if nearest {
+                return s;
+            }
             break;
         }
     }
