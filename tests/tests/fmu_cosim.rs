@@ -37,7 +37,9 @@ fn fmu_dir() -> &'static Path {
     })
 }
 
-/// A row of `ofpid simulate --csv`: t, q1, q2, tau1, tau2.
+/// A row of `ofpid simulate --csv`: t, q1, q2, tau1, tau2. Integrated as the arm FMU
+/// integrates (fixed RK4 substeps of 10 us, its `substep` default), so that the two agree to
+/// rounding rather than to the adaptive default's tolerance.
 fn reference(noise: f64) -> Vec<Row> {
     let dir = ofpid_tests::scratch_dir(&format!("fmu-cosim-{noise}"));
     let csv = dir.join("ref.csv");
@@ -52,6 +54,8 @@ fn reference(noise: f64) -> Vec<Row> {
             "1",
             "--duration",
             "2",
+            "--set",
+            "simulation.integrator=fixed-rk4",
         ])
         .arg("--csv")
         .arg(&csv)
