@@ -1,12 +1,13 @@
-//! A closed-loop sample (sensor, regulator, actuator with delay, robot with stiction events)
-//! and a bare `RobotSim::advance` allocate nothing: checked with a counting global allocator
+//! A closed-loop sample (sensor, regulator, actuator with delay, robot with stiction events;
+//! the default adaptive integrator) and a bare `RobotSim::advance` (fixed RK4 and adaptive)
+//! allocate nothing: checked with a counting global allocator
 //! (this test binary only), counting on the test's own thread so that the harness's threads
 //! cannot disturb the count.
 
 use ofpid_core::RegulatorConfig;
 use ofpid_plant::{
-    ActuatorConfig, ArmParams, ClosedLoop, PlantState, RobotSim, SensorConfig, SimSettings,
-    TwoLinkArm, Vector,
+    ActuatorConfig, ArmParams, ClosedLoop, Integrator, IntegratorKind, PlantState, RobotSim,
+    SensorConfig, SimSettings, TwoLinkArm, Vector,
 };
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -61,6 +62,14 @@ fn closed_loop_steps_do_not_allocate() {
         PlantState::default(),
     )
     .unwrap();
+    assert_eq!(
+        SimSettings::<2>::default().integrator,
+        IntegratorKind::Adaptive
+    );
+    let mut adaptive = robot
+        .clone()
+        .with_integrator(Integrator::Adaptive { tolerance: 1e-12 })
+        .unwrap();
     let before = allocations();
     // 1.5 s: the transient, joints coming to rest and sticking (events), noise.
     for _ in 0..1500 {
@@ -70,6 +79,11 @@ fn closed_loop_steps_do_not_allocate() {
     robot.advance(&Vector::<2>::new(50.0, 5.0), 1e-3).unwrap();
     robot.set_brake(false);
     robot.advance(&Vector::<2>::new(50.0, 5.0), 1e-3).unwrap();
+    // long adaptive steps, a stop and a breakaway
+    adaptive.advance(&Vector::<2>::new(50.0, 5.0), 0.2).unwrap();
+    adaptive
+        .advance(&Vector::<2>::new(-50.0, -5.0), 0.2)
+        .unwrap();
     assert_eq!(allocations() - before, 0);
     assert!(cl.robot().q()[0] > 0.5, "the loop really ran");
 }
