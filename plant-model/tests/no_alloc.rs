@@ -79,7 +79,7 @@ fn closed_loop_steps_do_not_allocate() {
     robot.advance(&Vector::<2>::new(50.0, 5.0), 1e-3).unwrap();
     robot.set_brake(false);
     robot.advance(&Vector::<2>::new(50.0, 5.0), 1e-3).unwrap();
-    // long adaptive steps, a stop and a breakaway
+    // long adaptive steps, and a reversal (a stop located inside a step)
     adaptive.advance(&Vector::<2>::new(50.0, 5.0), 0.2).unwrap();
     adaptive
         .advance(&Vector::<2>::new(-50.0, -5.0), 0.2)

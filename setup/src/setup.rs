@@ -512,6 +512,47 @@ mod tests {
     }
 
     #[test]
+    fn the_integrator_setting_reaches_the_robot() {
+        use ofpid_plant::Integrator;
+        let s = Setup::parse("").unwrap();
+        assert_eq!(
+            s.robot().integrator(),
+            Integrator::Adaptive {
+                tolerance: ofpid_plant::DEFAULT_TOLERANCE
+            }
+        );
+        let s = Setup::parse("[simulation]\ntolerance = 1e-12\n").unwrap();
+        assert_eq!(
+            s.robot().integrator(),
+            Integrator::Adaptive { tolerance: 1e-12 }
+        );
+        let s = Setup::parse("[simulation]\nintegrator = \"fixed-rk4\"\nsubstep = 5e-6\n").unwrap();
+        assert_eq!(
+            s.robot().integrator(),
+            Integrator::FixedRk4 { substep: 5e-6 }
+        );
+        for (set, want) in [
+            (
+                "integrator = \"euler\"",
+                "unknown variant `euler`, expected `adaptive` or `fixed-rk4`",
+            ),
+            (
+                "tolerance = 0.0",
+                "[simulation] tolerance = 0: must be finite and > 0",
+            ),
+            (
+                "tolerance = -1e-9",
+                "[simulation] tolerance = -0.000000001: must be finite and > 0",
+            ),
+        ] {
+            let e = Setup::parse(&format!("[simulation]\n{set}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want), "{set}: {e}");
+        }
+    }
+
+    #[test]
     fn file_errors_name_the_file() {
         let dir = std::env::temp_dir().join(format!("ofpid-setup-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
