@@ -1,15 +1,18 @@
-//! 10 s of the paper's closed loop (10 000 samples at T = 1 ms, 100 RK4 substeps each):
+//! 10 s of the paper's closed loop (10 000 samples at T = 1 ms): Table I arm with and without
+//! Coulomb friction, and with 0.01 rad sensor noise, integrated with fixed RK4 at 10 us (100
+//! substeps per sample, the default before the adaptive integrator: the baseline of the
+//! `adaptive` runs) and with the adaptive default (Dormand-Prince 5(4), tolerance 1e-10 rad).
 #![allow(missing_docs)] // criterion_group! generates an undocumented fn
-//! Table I arm with and without Coulomb friction, and with 0.01 rad sensor noise.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use ofpid_core::{Regulator, RegulatorConfig};
 use ofpid_plant::{
     ActuatorConfig, ArmParams, ClosedLoop, SensorConfig, SimSettings, TwoLinkArm, Vector,
+    DEFAULT_SUBSTEP,
 };
 use std::hint::black_box;
 
-fn paper_loop(coulomb: bool, noise: f64) -> ClosedLoop<TwoLinkArm, 2> {
+fn paper_loop(coulomb: bool, noise: f64, settings: &SimSettings<2>) -> ClosedLoop<TwoLinkArm, 2> {
     let arm = TwoLinkArm::new(ArmParams {
         coulomb,
         ..ArmParams::paper()
@@ -24,7 +27,7 @@ fn paper_loop(coulomb: bool, noise: f64) -> ClosedLoop<TwoLinkArm, 2> {
         arm,
         &sensor,
         &ActuatorConfig::default(),
-        &SimSettings::default(),
+        settings,
     )
     .unwrap()
 }
@@ -89,18 +92,22 @@ fn bench(c: &mut Criterion) {
     g.bench_function("baseline_hand_written", |b| {
         b.iter(|| black_box(baseline_10s()))
     });
-    for (name, coulomb, noise) in [
-        ("no_friction", false, 0.0),
-        ("coulomb", true, 0.0),
-        ("coulomb_noise", true, 0.01),
-    ] {
-        g.bench_function(name, |b| {
-            b.iter_batched(
-                || paper_loop(coulomb, noise),
-                |mut cl| black_box(run_10s(&mut cl)),
-                BatchSize::LargeInput,
-            )
-        });
+    let fixed = SimSettings::default().fixed_rk4(DEFAULT_SUBSTEP);
+    let adaptive = SimSettings::default();
+    for (integrator, settings) in [("fixed_rk4_10us", fixed), ("adaptive", adaptive)] {
+        for (name, coulomb, noise) in [
+            ("no_friction", false, 0.0),
+            ("coulomb", true, 0.0),
+            ("coulomb_noise", true, 0.01),
+        ] {
+            g.bench_function(format!("{integrator}/{name}"), |b| {
+                b.iter_batched(
+                    || paper_loop(coulomb, noise, &settings),
+                    |mut cl| black_box(run_10s(&mut cl)),
+                    BatchSize::LargeInput,
+                )
+            });
+        }
     }
     g.finish();
 }

@@ -259,12 +259,15 @@ fn a_breakaway_inside_a_sample_is_located() {
     );
 }
 
+/// A sample index and the bits of `q1, q2, q1', q2'` there.
+type Bits = (usize, [u64; 4]);
+
 #[test]
 fn fixed_rk4_is_bit_for_bit_the_integrator_before_the_adaptive_one() {
     // f64 bits of q and dq at samples 500, 1000 and 3000 of 3 s of the paper loop with the
     // default 10 us substeps, printed by the code before the adaptive integrator was added
     // (commit 3c4abed, `SimSettings::default()`).
-    let golden: [(bool, f64, [(usize, [u64; 4]); 3]); 3] = [
+    let golden: [(bool, f64, [Bits; 3]); 3] = [
         (
             false,
             0.0,
