@@ -181,7 +181,7 @@ struct MonteCarloArgs {
     /// Simulated horizon per run [s].
     #[arg(long, default_value_t = 120.0)]
     horizon: f64,
-    /// RK4 substep [s] (no Coulomb friction: the dynamics are smooth).
+    /// Fixed RK4 substep [s] (no Coulomb friction: the dynamics are smooth).
     #[arg(long, default_value_t = 1e-3)]
     substep: f64,
     /// Convergence tolerance on |q - q_d| [rad].
