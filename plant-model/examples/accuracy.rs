@@ -1,6 +1,6 @@
 //! Accuracy and cost of the integrators on 10 s of the paper's example, against a converged
 //! reference: `cargo run --release -p ofpid-plant --example accuracy [tolerance...]`.
-//! Prints, with and without Coulomb friction, max |q - q_ref| over the samples (rad) and the
+//! Prints, without and with Coulomb friction (and with 0.01 rad sensor noise), max |q - q_ref| over the samples (rad) and the
 //! wall time of one run (for orientation; the benchmark is `benches/closed_loop.rs`).
 
 use ofpid_core::RegulatorConfig;
@@ -43,7 +43,7 @@ impl Plant<2> for Counted {
 }
 
 /// Trace, wall time (s) and evaluations of the dynamics per sample.
-fn run(coulomb: bool, settings: &SimSettings<2>) -> (Trace<2>, f64, f64) {
+fn run((coulomb, noise): (bool, f64), settings: &SimSettings<2>) -> (Trace<2>, f64, f64) {
     let arm = TwoLinkArm::new(ArmParams {
         coulomb,
         ..ArmParams::paper()
@@ -53,7 +53,10 @@ fn run(coulomb: bool, settings: &SimSettings<2>) -> (Trace<2>, f64, f64) {
     let r = simulate(
         &RegulatorConfig::paper(),
         arm,
-        &SensorConfig::default(),
+        &SensorConfig {
+            noise,
+            ..Default::default()
+        },
         &ActuatorConfig::default(),
         settings,
     )
@@ -66,7 +69,10 @@ fn run(coulomb: bool, settings: &SimSettings<2>) -> (Trace<2>, f64, f64) {
     simulate(
         &RegulatorConfig::paper(),
         &counted,
-        &SensorConfig::default(),
+        &SensorConfig {
+            noise,
+            ..Default::default()
+        },
         &ActuatorConfig::default(),
         settings,
     )
@@ -99,11 +105,11 @@ fn main() {
         tolerance,
         ..SimSettings::default()
     };
-    for coulomb in [false, true] {
+    for coulomb in [(false, 0.0), (true, 0.0), (true, 0.01)] {
         let (r1, t1, _) = run(coulomb, &fixed(1e-6));
         let (r2, t2, _) = run(coulomb, &adaptive(1e-14));
         println!(
-            "coulomb {coulomb}: references fixed-rk4 1 us ({t1:.2} s) vs adaptive 1e-14 ({t2:.2} s): {:.3e} rad",
+            "(coulomb, noise) {coulomb:?}: references fixed-rk4 1 us ({t1:.2} s) vs adaptive 1e-14 ({t2:.2} s): {:.3e} rad",
             worst(&r1, &r2)
         );
         let (d, td, nd) = run(coulomb, &fixed(1e-5));
