@@ -259,7 +259,8 @@ pub struct SettlingDesign<const N: usize> {
 /// Designs certified gains whose *simulated* settling time to 0.01 rad for the nominal move
 /// (`wishes.initial_q` at rest to `wishes.setpoint`, on `plant` as given) is within `target`:
 /// the analytic estimate of the designer is tightened until the simulation meets it (at most
-/// 8 iterations). `settings` give the duration (raised to `3 target` if shorter) and substep.
+/// 8 iterations). `settings` give the duration (raised to `3 target` if shorter) and the
+/// integrator.
 ///
 /// Every iteration's gains are certified (else the [`DesignError`] of [`design::design`]); if
 /// the target is missed after 8 iterations, the last design is returned with its simulated
