@@ -30,7 +30,9 @@
 //!   leaves `[-negative_i, +positive_i]` within an accepted step (the other joints moving) is
 //!   an event too: the breakaway time is located the same way (on the Dormand-Prince step
 //!   length) and the joint is released there. Velocity zero crossings are located on the
-//!   Dormand-Prince step length.
+//!   Dormand-Prince step length. Events are found by a sign change between the ends of a step:
+//!   a velocity that changes sign twice, or a holding torque that leaves its level and comes
+//!   back, within one step goes unseen (as within one fixed substep, but steps are longer).
 //!
 //! So a joint at rest stays *exactly* at rest (bit for bit) while its holding torque is within
 //! its level, and there is no `sgn(0)` chatter. A braked joint is stuck with an unlimited level.
@@ -44,7 +46,8 @@ use serde::{Deserialize, Serialize};
 pub const DEFAULT_SUBSTEP: f64 = 1e-5;
 
 /// Default tolerance (rad) of [`Integrator::Adaptive`]: over 10 s of the paper's example
-/// (with and without Coulomb friction) `q` stays within 1e-9 rad of a converged solution.
+/// (with and without Coulomb friction) `q` stays within 1e-9 rad of a converged solution
+/// (measured: 8.3e-13 rad, see BENCHMARKS.md).
 pub const DEFAULT_TOLERANCE: f64 = 1e-10;
 
 /// Time scale (s) that turns a velocity error (rad/s) into the position error (rad) it is
