@@ -238,7 +238,7 @@ struct MonteCarloArgs {
     /// Simulated horizon per run [s].
     #[arg(long, value_name = "S", default_value_t = 120.0, value_parser = parse_positive, allow_hyphen_values = true)]
     horizon: f64,
-    /// RK4 substep [s].
+    /// Fixed RK4 substep of each run [s].
     #[arg(long, value_name = "S", default_value_t = 1e-3, value_parser = parse_positive, allow_hyphen_values = true)]
     substep: f64,
     /// Convergence tolerance on |q - q_d| [rad].
@@ -291,7 +291,8 @@ struct TradeoffArgs {
     /// Simulated time per case [s].
     #[arg(long, value_name = "S", default_value_t = 120.0, value_parser = parse_positive, allow_hyphen_values = true)]
     duration: f64,
-    /// RK4 substep [s] [default: `[simulation] substep` of the configuration].
+    /// Integrate with fixed RK4 substeps of at most this [s] [default: the configuration's
+    /// integrator, adaptive unless it sets integrator = "fixed-rk4"].
     #[arg(long, value_name = "S", value_parser = parse_positive, allow_hyphen_values = true)]
     substep: Option<f64>,
 }
@@ -885,7 +886,7 @@ fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
     let mut settings = base.simulation;
     settings.duration = a.duration;
     if let Some(h) = a.substep {
-        settings.substep = h;
+        settings = settings.fixed_rk4(h);
     }
     println!(
         "ofpid gains tradeoff: certified gains for q_d = [{:.4}, {:.4}] rad from q0 = [{:.4}, {:.4}] rad, {} s simulated on [plant] (Coulomb friction {})",

@@ -52,7 +52,11 @@ def read_csv(path):
 
 @pytest.fixture(scope="session")
 def reference(tmp_path_factory):
-    """In-process trajectories of `ofpid simulate` (paper preset), keyed by noise amplitude."""
+    """In-process trajectories of `ofpid simulate` (paper preset), keyed by noise amplitude.
+
+    The arm FMU integrates with fixed RK4 substeps (its `substep` parameter), so the reference
+    does too: the comparison is then at rounding level.
+    """
     assert OFPID_BIN.is_file(), f"{OFPID_BIN} missing: run `cargo build --release -p ofpid-cli`"
     out = tmp_path_factory.mktemp("reference")
     refs = {}
@@ -60,7 +64,8 @@ def reference(tmp_path_factory):
         csv_path = out / f"ref-{noise}.csv"
         subprocess.run(
             [str(OFPID_BIN), "simulate", "--preset", "paper", "--noise", str(noise), "--seed", "1",
-             "--duration", "2", "--csv", str(csv_path), "--out-dir", str(out)],
+             "--duration", "2", "--csv", str(csv_path), "--out-dir", str(out), "--no-plots",
+             "--set", "simulation.integrator=fixed-rk4"],
             check=True, capture_output=True, text=True,
         )
         refs[noise] = read_csv(csv_path)

@@ -143,7 +143,7 @@ impl Setup {
         &self.actuator
     }
 
-    /// Duration, initial state and substep.
+    /// Duration, initial state and integrator.
     pub fn simulation(&self) -> &SimSettings<JOINTS> {
         &self.config.simulation
     }
@@ -155,13 +155,14 @@ impl Setup {
         (d / self.period()).round() as u64 + 1
     }
 
-    /// The arm at the configured initial state, integrated with the configured substep.
+    /// The arm at the configured initial state, integrated with the configured integrator
+    /// (`[simulation] integrator`, with its `tolerance` or `substep`).
     pub fn robot(&self) -> RobotSim<TwoLinkArm, JOINTS> {
         let s = &self.config.simulation;
         RobotSim::new(self.arm, s.initial_state())
-            .and_then(|r| r.with_substep(s.substep))
+            .and_then(|r| r.with_integrator(s.integrator()))
             // both were validated in `new`
-            .expect("validated initial state and substep")
+            .expect("validated initial state and integrator")
     }
 
     /// The closed loop at t = 0 with measurement noise amplitude `noise` (rad) instead of
@@ -508,6 +509,47 @@ mod tests {
         let s = Setup::parse("[simulation]\nduration = 0.001\nsubstep = 0.001\n").unwrap();
         assert_eq!(s.samples(None), 2);
         assert_eq!(s.samples(Some(10.0)), 10_001);
+    }
+
+    #[test]
+    fn the_integrator_setting_reaches_the_robot() {
+        use ofpid_plant::Integrator;
+        let s = Setup::parse("").unwrap();
+        assert_eq!(
+            s.robot().integrator(),
+            Integrator::Adaptive {
+                tolerance: ofpid_plant::DEFAULT_TOLERANCE
+            }
+        );
+        let s = Setup::parse("[simulation]\ntolerance = 1e-12\n").unwrap();
+        assert_eq!(
+            s.robot().integrator(),
+            Integrator::Adaptive { tolerance: 1e-12 }
+        );
+        let s = Setup::parse("[simulation]\nintegrator = \"fixed-rk4\"\nsubstep = 5e-6\n").unwrap();
+        assert_eq!(
+            s.robot().integrator(),
+            Integrator::FixedRk4 { substep: 5e-6 }
+        );
+        for (set, want) in [
+            (
+                "integrator = \"euler\"",
+                "unknown variant `euler`, expected `adaptive` or `fixed-rk4`",
+            ),
+            (
+                "tolerance = 0.0",
+                "[simulation] tolerance = 0: must be finite and > 0",
+            ),
+            (
+                "tolerance = -1e-9",
+                "[simulation] tolerance = -0.000000001: must be finite and > 0",
+            ),
+        ] {
+            let e = Setup::parse(&format!("[simulation]\n{set}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(want), "{set}: {e}");
+        }
     }
 
     #[test]
