@@ -241,7 +241,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(r) = results.iter().find(|r| r.samples < setup.samples(None)) {
         eprintln!(
-            "ofpid simulate: interrupted in case {} at t = {} s after {} of {} samples; \
+            "ofpid simulate: interrupted in case {} at t = {:.3} s after {} of {} samples; \
              kept what ran (complete CSV rows, metrics of that part)",
             r.name,
             r.last_t,
