@@ -63,6 +63,30 @@ pub static FILTER_INIT: EnumType = EnumType {
     ],
 };
 
+/// The accessor of an enumeration setting stored as a Rust enum: item `i + 1` is
+/// `values[i]` (the glue checks the item range before the setter runs).
+fn enum_slot<M: 'static, E: Copy + PartialEq + 'static, const K: usize>(
+    values: [E; K],
+    get: fn(&M) -> E,
+    set: fn(&mut M, E),
+) -> Slot<M, i32> {
+    Slot::new(
+        move |m: &M| {
+            let v = get(m);
+            Ok(values
+                .iter()
+                .position(|x| *x == v)
+                .map_or(0, |i| i as i32 + 1))
+        },
+        move |m: &mut M, item| {
+            if let Some(v) = usize::try_from(item - 1).ok().and_then(|i| values.get(i)) {
+                set(m, *v);
+            }
+            Ok(())
+        },
+    )
+}
+
 /// Model identifier and shared library name.
 pub const MODEL_IDENTIFIER: &str = "OfpidController";
 
@@ -283,22 +307,10 @@ impl<const N: usize> OfpidController<N> {
                 declared: &DISCRETISATION,
                 start: Some(1),
             },
-            Slot::new(
-                |m: &Self| {
-                    Ok(match m.cfg.discretisation {
-                        Discretisation::ForwardEuler => 1,
-                        Discretisation::ZeroOrderHold => 2,
-                    })
-                },
-                |m: &mut Self, v| {
-                    // the glue checks the item (1..=2) before the setter runs
-                    m.cfg.discretisation = if v == 2 {
-                        Discretisation::ZeroOrderHold
-                    } else {
-                        Discretisation::ForwardEuler
-                    };
-                    Ok(())
-                },
+            enum_slot(
+                [Discretisation::ForwardEuler, Discretisation::ZeroOrderHold],
+                |m: &Self| m.cfg.discretisation,
+                |m: &mut Self, v| m.cfg.discretisation = v,
             )
             .and_then(Self::touch),
         );
@@ -311,21 +323,10 @@ impl<const N: usize> OfpidController<N> {
                 declared: &FILTER_INIT,
                 start: Some(1),
             },
-            Slot::new(
-                |m: &Self| {
-                    Ok(match m.cfg.filter_init {
-                        FilterInit::FirstMeasurement => 1,
-                        FilterInit::Zero => 2,
-                    })
-                },
-                |m: &mut Self, v| {
-                    m.cfg.filter_init = if v == 2 {
-                        FilterInit::Zero
-                    } else {
-                        FilterInit::FirstMeasurement
-                    };
-                    Ok(())
-                },
+            enum_slot(
+                [FilterInit::FirstMeasurement, FilterInit::Zero],
+                |m: &Self| m.cfg.filter_init,
+                |m: &mut Self, v| m.cfg.filter_init = v,
             )
             .and_then(Self::touch),
         );

@@ -64,3 +64,21 @@ pub fn scratch_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("create scratch directory");
     dir
 }
+
+/// Runs `ofpid args` in `dir` and asserts its exit status `code` (the output is in the
+/// failure message).
+pub fn run_expecting(args: &[&str], dir: &Path, code: i32) -> std::process::Output {
+    let out = Command::new(ofpid_bin())
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run ofpid");
+    assert_eq!(
+        out.status.code(),
+        Some(code),
+        "ofpid {args:?}:\nstdout: {}\nstderr: {}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}

@@ -10,26 +10,9 @@
 //!   is what the command shown beside it prints: the test finds the command in the document,
 //!   runs it, and compares each number of the row at the precision the document shows.
 
-use ofpid_tests::{ofpid_bin, scratch_dir};
+use ofpid_tests::{run_expecting, scratch_dir};
 use std::path::Path;
-use std::process::{Command, Output};
-
-/// Runs `ofpid args` in `dir` and asserts its exit status.
-fn run_expecting(args: &[&str], dir: &Path, code: i32) -> Output {
-    let out = Command::new(ofpid_bin())
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run ofpid");
-    assert_eq!(
-        out.status.code(),
-        Some(code),
-        "ofpid {args:?}:\nstdout: {}\nstderr: {}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+use std::process::Output;
 
 fn stdout(out: &Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()

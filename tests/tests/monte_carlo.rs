@@ -17,28 +17,11 @@ use ofpid_gains::{
     MonteCarlo, MonteCarloSpec, Wishes,
 };
 use ofpid_plant::{ArmParams, SimSettings, TwoLinkArm};
-use ofpid_tests::{ofpid_bin, scratch_dir};
-use std::process::{Command, Output};
+use ofpid_tests::{run_expecting, scratch_dir};
+use std::process::Output;
 
 fn run(args: &[&str], dir: &std::path::Path) -> Output {
     run_expecting(args, dir, 0)
-}
-
-/// Runs `ofpid` and asserts its exit status.
-fn run_expecting(args: &[&str], dir: &std::path::Path, code: i32) -> Output {
-    let out = Command::new(ofpid_bin())
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run ofpid");
-    assert_eq!(
-        out.status.code(),
-        Some(code),
-        "ofpid {args:?}:\nstdout: {}\nstderr: {}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
 }
 
 fn field(line: &str, key: &str) -> f64 {
