@@ -363,6 +363,8 @@ impl Model for OfpidArm2 {
                 param: "substep",
             });
         }
+        // Atomic: `ArmSim::advance` leaves the state as it was when it refuses (non-finite
+        // torque, divergence), and the sensor draws only after a successful step.
         sim.advance(&self.tau, h)?;
         self.q_meas = sensor.measure(&sim.q());
         Ok(())

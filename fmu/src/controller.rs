@@ -38,6 +38,7 @@ use ofpid_core::regulator::Output;
 use ofpid_core::{
     ConfigError, Discretisation, FilterInit, Regulator, RegulatorConfig, RegulatorState, Vector,
 };
+use std::cell::Cell;
 
 /// `controller.discretisation`: the items are the TOML values.
 pub static DISCRETISATION: EnumType = EnumType {
@@ -112,6 +113,12 @@ impl<const N: usize> OfpidController<N> {
     /// Marks the parameters as changed (applied at the next commit).
     fn touch(&mut self) {
         self.dirty = true;
+        self.invalidate();
+    }
+
+    /// Forgets the cached output (an input, a parameter, the time or the state changed).
+    fn invalidate(&mut self) {
+        *self.cache.get_mut() = None;
     }
 
     /// The variable table: every variable once, with its accessor.
@@ -129,7 +136,7 @@ impl<const N: usize> OfpidController<N> {
                     Input,
                     Continuous,
                     real(Some("rad"), 0.0),
-                    field!(m: Self => m.q[j]),
+                    field!(m: Self => m.q[j]).and_then(Self::invalidate),
                 )
             })
             .collect();
@@ -403,6 +410,10 @@ pub struct OfpidController<const N: usize> {
     q: Vector<N>,
     /// The output of the last sample, held until the next.
     held: Output<N>,
+    /// [`Self::output`] as last evaluated, until an input, a parameter, the time or the
+    /// state changes: each `fmi2GetReal` of `tau`, `v`, `integral` reads it, so the
+    /// regulator is evaluated once per sample and input change, not once per value.
+    cache: Cell<Option<Output<N>>>,
     t0: f64,
     time: f64,
     next_sample: u64,
@@ -422,15 +433,21 @@ impl<const N: usize> OfpidController<N> {
     }
 
     /// Torque, velocity estimate and integral: live at a sample instant, held between samples.
+    /// Evaluated once and cached until the next change (a refusal is not cached).
     fn output(&self) -> Result<Output<N>, ModelError> {
-        match &self.reg {
+        if let Some(out) = self.cache.get() {
+            return Ok(out);
+        }
+        let out = match &self.reg {
             None => {
                 let reg = Regulator::new(self.effective()).map_err(fmu_error)?;
-                Ok(reg.evaluate(&self.q)?)
+                reg.evaluate(&self.q)?
             }
-            Some(reg) if self.at_sample_instant() => Ok(reg.evaluate(&self.q)?),
-            Some(_) => Ok(self.held),
-        }
+            Some(reg) if self.at_sample_instant() => reg.evaluate(&self.q)?,
+            Some(_) => self.held,
+        };
+        self.cache.set(Some(out));
+        Ok(out)
     }
 
     /// Whether the bytes restored a sample counter that fits `t0`, `time` and `T` (the one
@@ -468,6 +485,7 @@ impl<const N: usize> Model for OfpidController<N> {
             reg: None,
             q: Vector::zeros(),
             held: zero_output(),
+            cache: Cell::new(None),
             t0: 0.0,
             time: 0.0,
             next_sample: 0,
@@ -477,9 +495,11 @@ impl<const N: usize> Model for OfpidController<N> {
     fn setup_experiment(&mut self, start_time: f64) {
         self.t0 = start_time;
         self.time = start_time;
+        self.invalidate();
     }
 
     fn commit(&mut self, phase: Phase) -> Result<(), ModelError> {
+        self.invalidate();
         match (phase, &mut self.reg) {
             (Phase::ExitInitialization, _) => {
                 self.reg = Some(Regulator::new(self.effective()).map_err(fmu_error)?);
@@ -503,6 +523,7 @@ impl<const N: usize> Model for OfpidController<N> {
     }
 
     fn do_step(&mut self, t: f64, h: f64) -> Result<(), ModelError> {
+        self.invalidate();
         let reg = self
             .reg
             .as_mut()
@@ -520,22 +541,47 @@ impl<const N: usize> Model for OfpidController<N> {
                 param: "sample_period",
             });
         }
+        // What the samples change, to put back if one of them is refused (the model is not
+        // copied: a refused step must leave it as it was).
+        let before = (reg.state(), self.held, self.next_sample);
         // The estimate can be off by one in floating point; the loop is bounded regardless.
         let mut done = 0u64;
+        let mut refused = None;
         while due(self.next_sample) {
             if done > MAX_WORK_PER_STEP {
-                return Err(ModelError::TooMuchWork {
+                refused = Some(ModelError::TooMuchWork {
                     units: done as f64,
                     what: "samples",
                     param: "sample_period",
                 });
+                break;
             }
-            self.held = reg.step_full(&self.q)?;
+            match reg.step_full(&self.q) {
+                Ok(out) => self.held = out,
+                Err(e) => {
+                    refused = Some(e.into());
+                    break;
+                }
+            }
             self.next_sample += 1;
             done += 1;
         }
+        if let Some(e) = refused {
+            // The saved state was accepted before, so it restores.
+            let _ = reg.restore(before.0);
+            (self.held, self.next_sample) = (before.1, before.2);
+            return Err(e);
+        }
         self.time = end;
         Ok(())
+    }
+
+    fn changes_pending(&self) -> bool {
+        self.dirty
+    }
+
+    fn set_changes_pending(&mut self, pending: bool) {
+        self.dirty = pending;
     }
 
     fn time_quantum(&self) -> f64 {
@@ -567,6 +613,7 @@ impl<const N: usize> Model for OfpidController<N> {
     }
 
     fn read_internal(&mut self, r: &mut Reader<'_>) -> Result<(), ModelError> {
+        self.invalidate();
         let n = r.u16()? as usize;
         if n != N {
             return Err(ModelError::Joints {

@@ -152,9 +152,12 @@ impl ModelError {
 
 /// A co-simulation model on top of the FMI 2.0 glue.
 ///
-/// All methods return a [`ModelError`] instead of panicking; the glue logs it and undoes a
-/// failed batch of sets (it keeps a clone), so a model need not be atomic. Values are read
-/// and written only through the variable table ([`Model::variables`]).
+/// All methods return a [`ModelError`] instead of panicking; the glue logs it. A refused
+/// batch of sets is undone by the glue without copying the model: it writes the old values
+/// back through the table and restores [`Model::changes_pending`]; so the setters and
+/// [`Model::commit`] need not be atomic beyond that, but [`Model::do_step`] must be (the
+/// glue does not copy the model per step). Values are read and written only through the
+/// variable table ([`Model::variables`]).
 pub trait Model: Clone + 'static {
     /// Name, identifier, description and default experiment.
     fn info() -> ModelInfo;
@@ -169,9 +172,19 @@ pub trait Model: Clone + 'static {
     /// `fmi2SetupExperiment`: the simulation starts at `start_time` (s).
     fn setup_experiment(&mut self, start_time: f64);
 
-    /// Validates and applies what was set (see [`Phase`]); on error the glue restores the
-    /// model as it was before the batch.
+    /// Validates and applies what was set (see [`Phase`]). On error between steps the glue
+    /// writes the old values of the batch back and restores [`Model::changes_pending`], so
+    /// a refused commit must not have changed anything else.
     fn commit(&mut self, phase: Phase) -> Result<(), ModelError>;
+
+    /// Whether the setters have marked changes that the next [`Model::commit`] applies (the
+    /// glue saves it before a batch of sets and puts it back if the batch is refused).
+    fn changes_pending(&self) -> bool {
+        false
+    }
+
+    /// Puts back what [`Model::changes_pending`] returned before a refused batch.
+    fn set_changes_pending(&mut self, _pending: bool) {}
 
     /// The time unit the model resolves (s): the sample period `T` of the controller, the
     /// largest substep of the arm. Communication points must match to `1e-6` of it.
@@ -179,7 +192,8 @@ pub trait Model: Clone + 'static {
 
     /// `fmi2DoStep` from `t` over `h` (s); `t` is checked against the previous end by the glue.
     /// Refuses ([`ModelError::TooMuchWork`]) a step of more than [`MAX_WORK_PER_STEP`] units
-    /// of work before doing any. The glue runs it on a copy, so an error changes nothing.
+    /// of work before doing any. Atomic: a step that returns an error leaves the model as it
+    /// was (the glue does not copy the model).
     fn do_step(&mut self, t: f64, h: f64) -> Result<(), ModelError>;
 
     /// Appends what an FMU state needs beyond the table's inputs and parameters (which the

@@ -4,8 +4,9 @@ use super::*;
 
 /// `fmi2DoStep` from `t` over `h` (s). `t` must be the end of the previous step (or the start
 /// time) to within `1e-6` of the model's time quantum (see [`time_tolerance`]), `h > 0`, and
-/// the step must not end after a defined stop time. The model steps a copy of itself, so a
-/// refused step (too much work, non-finite result) leaves the instance unchanged.
+/// the step must not end after a defined stop time. [`Model::do_step`] is atomic, so a
+/// refused step (too much work, non-finite result) leaves the instance unchanged without the
+/// model being copied.
 ///
 /// # Safety
 /// `c` as in [`entry`].
@@ -40,14 +41,12 @@ pub unsafe fn do_step<M: Model>(
                     ));
                 }
             }
-            let mut m = inst.model.clone();
-            m.do_step(t, h).map_err(|e| {
+            inst.model.do_step(t, h).map_err(|e| {
                 Fail::Refused(format!(
                     "{}: step from t = {t} over h = {h} refused: {e}",
                     f.c_name()
                 ))
             })?;
-            inst.model = m;
             inst.time = t + h;
             Ok(())
         })

@@ -37,8 +37,15 @@ unsafe fn get_values<M: Model, T>(
     }
 }
 
-/// Shared body of the four setters: checks every value first, applies the batch to a clone of
-/// the model, commits it between steps, and only then replaces the model.
+/// Old values of a batch held inline (no allocation) up to this many; longer batches spill
+/// to the heap.
+const INLINE_UNDO: usize = 8;
+
+/// Shared body of the four setters, atomic without copying the model: every value is
+/// checked (value reference, type, settability, value) and its old value read before
+/// anything is written; then the batch is written and, between steps, committed. If a setter
+/// or the commit refuses, the old values are written back in reverse order and the model's
+/// pending-changes flag restored ([`Model::changes_pending`]).
 ///
 /// # Safety
 /// `vr` and `value` must point to `nvr` elements when `nvr > 0`.
@@ -51,14 +58,26 @@ unsafe fn set_values<M: Model, T: Copy>(
     value: *const T,
     type_name: &'static str,
     check: impl Fn(&Variable, T) -> Result<(), String>,
+    read: impl Fn(&Entry<M>, &M) -> Result<T, ModelError>,
     write: impl Fn(&Entry<M>, &mut M, T) -> Result<(), ModelError>,
 ) -> fmi2Status {
     unsafe {
         entry::<M>(c, f, |inst| {
             let vrs = slice(vr, nvr, f, "vr")?;
             let vals = slice(value, nvr, f, "value")?;
+            let Some(&fill) = vals.first() else {
+                return Ok(());
+            };
             let initialised = inst.state == State::StepComplete;
-            for (&r, &x) in vrs.iter().zip(vals) {
+            let mut inline = [fill; INLINE_UNDO];
+            let mut spilled = Vec::new();
+            let old: &mut [T] = if nvr <= INLINE_UNDO {
+                &mut inline[..nvr]
+            } else {
+                spilled.resize(nvr, fill);
+                &mut spilled
+            };
+            for ((&r, &x), o) in vrs.iter().zip(vals).zip(old.iter_mut()) {
                 let v = inst.lookup(f, r, type_name)?;
                 if let Err(why) = v.settable(initialised) {
                     return refused(format!(
@@ -74,11 +93,7 @@ unsafe fn set_values<M: Model, T: Copy>(
                         v.name
                     ));
                 }
-            }
-            let mut m = inst.model.clone();
-            for (&r, &x) in vrs.iter().zip(vals) {
-                let v = &inst.table[r as usize];
-                write(v, &mut m, x).map_err(|e| {
+                *o = read(v, &inst.model).map_err(|e| {
                     Fail::Refused(format!(
                         "{}: variable '{}' (vr {r}): {e}",
                         f.c_name(),
@@ -86,12 +101,34 @@ unsafe fn set_values<M: Model, T: Copy>(
                     ))
                 })?;
             }
-            if initialised && nvr > 0 {
-                m.commit(Phase::BetweenSteps)
-                    .map_err(|e| Fail::Refused(format!("{}: {e}", f.c_name())))?;
+            let pending = inst.model.changes_pending();
+            let mut written = 0;
+            let mut outcome = Ok(());
+            for (&r, &x) in vrs.iter().zip(vals) {
+                let v = &inst.table[r as usize];
+                if let Err(e) = write(v, &mut inst.model, x) {
+                    outcome = refused(format!(
+                        "{}: variable '{}' (vr {r}): {e}",
+                        f.c_name(),
+                        v.name
+                    ));
+                    break;
+                }
+                written += 1;
             }
-            inst.model = m;
-            Ok(())
+            if outcome.is_ok() && initialised {
+                if let Err(e) = inst.model.commit(Phase::BetweenSteps) {
+                    outcome = refused(format!("{}: {e}", f.c_name()));
+                }
+            }
+            if outcome.is_err() {
+                for (&r, &o) in vrs[..written].iter().zip(&old[..written]).rev() {
+                    // The value was read from this variable a moment ago, so it writes back.
+                    let _ = write(&inst.table[r as usize], &mut inst.model, o);
+                }
+                inst.model.set_changes_pending(pending);
+            }
+            outcome
         })
     }
 }
@@ -209,6 +246,7 @@ pub unsafe fn set_real<M: Model>(
             value,
             "Real",
             finite,
+            |e, m| e.get(m),
             |e, m, x| e.set(m, x),
         )
     }
@@ -233,6 +271,7 @@ pub unsafe fn set_integer<M: Model>(
             value,
             "Integer",
             |v, x| v.check_integer(x).map_err(|e| e.to_string()),
+            |e, m| e.get(m),
             |e, m, x| e.set(m, x),
         )
     }
@@ -257,6 +296,7 @@ pub unsafe fn set_boolean<M: Model>(
             value,
             "Boolean",
             |_, _| Ok(()),
+            |e, m| e.get(m).map(|b| if b { fmi2True } else { fmi2False }),
             |e, m, x| e.set(m, x != 0),
         )
     }
@@ -281,6 +321,7 @@ pub unsafe fn set_string<M: Model>(
             value,
             "String",
             |_, _| Ok(()),
+            |_, _| Err(ModelError::WrongType),
             |_, _, _| Err(ModelError::WrongType),
         )
     }
