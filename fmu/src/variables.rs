@@ -88,7 +88,43 @@ pub struct EnumType {
     pub items: &'static [(&'static str, &'static str)],
 }
 
+/// The type a value goes through in the FMI API (enumerations are Integers).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ApiType {
+    /// `fmi2GetReal`/`fmi2SetReal`.
+    Real,
+    /// `fmi2GetInteger`/`fmi2SetInteger`.
+    Integer,
+    /// `fmi2GetBoolean`/`fmi2SetBoolean`.
+    Boolean,
+    /// `fmi2GetString`/`fmi2SetString`.
+    String,
+}
+
+impl ApiType {
+    /// As in the function names.
+    pub fn name(self) -> &'static str {
+        match self {
+            ApiType::Real => "Real",
+            ApiType::Integer => "Integer",
+            ApiType::Boolean => "Boolean",
+            ApiType::String => "String",
+        }
+    }
+}
+
 impl Kind {
+    /// The FMI API type the value goes through (compared on every value reference of every
+    /// `fmi2Get*`/`fmi2Set*`: an enumeration, not a string).
+    #[inline]
+    pub fn api(&self) -> ApiType {
+        match self {
+            Kind::Real { .. } => ApiType::Real,
+            Kind::Integer { .. } | Kind::Enumeration { .. } => ApiType::Integer,
+            Kind::Boolean { .. } => ApiType::Boolean,
+        }
+    }
+
     /// XML element name.
     pub fn type_name(&self) -> &'static str {
         match self {

@@ -26,7 +26,7 @@ use crate::ffi::*;
 use crate::logger::{Category, Logger};
 use crate::model::{Model, Phase};
 use crate::state_machine::{Function, State};
-use crate::variables::{declarations, Entry};
+use crate::variables::{declarations, ApiType, Entry};
 use state::SavedState;
 use std::ffi::{CStr, CString};
 use std::os::raw::c_char;
@@ -101,16 +101,23 @@ impl<M: Model> Instance<M> {
         self.logger.log(fmi2Error, Category::StatusError, msg);
     }
 
-    fn lookup(&self, f: Function, vr: fmi2ValueReference, want: &str) -> Result<&Entry<M>, Fail> {
+    #[inline]
+    fn lookup(
+        &self,
+        f: Function,
+        vr: fmi2ValueReference,
+        want: ApiType,
+    ) -> Result<&Entry<M>, Fail> {
         let Some(v) = self.table.get(vr as usize) else {
             return refused(format!("{}: unknown value reference {vr}", f.c_name()));
         };
-        if v.kind.api_type() != want {
+        if v.kind.api() != want {
             return refused(format!(
-                "{}: value reference {vr} ('{}') is a {} variable, not {want}",
+                "{}: value reference {vr} ('{}') is a {} variable, not {}",
                 f.c_name(),
                 v.name,
-                v.kind.type_name()
+                v.kind.type_name(),
+                want.name()
             ));
         }
         Ok(v)

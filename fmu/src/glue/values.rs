@@ -15,7 +15,7 @@ unsafe fn get_values<M: Model, T>(
     vr: *const fmi2ValueReference,
     nvr: usize,
     value: *mut T,
-    type_name: &'static str,
+    type_name: ApiType,
     read: impl Fn(&Entry<M>, &M) -> Result<T, ModelError>,
 ) -> fmi2Status {
     unsafe {
@@ -56,7 +56,7 @@ unsafe fn set_values<M: Model, T: Copy>(
     vr: *const fmi2ValueReference,
     nvr: usize,
     value: *const T,
-    type_name: &'static str,
+    type_name: ApiType,
     check: impl Fn(&Variable, T) -> Result<(), String>,
     read: impl Fn(&Entry<M>, &M) -> Result<T, ModelError>,
     write: impl Fn(&Entry<M>, &mut M, T) -> Result<(), ModelError>,
@@ -152,15 +152,23 @@ pub unsafe fn get_real<M: Model>(
     value: *mut fmi2Real,
 ) -> fmi2Status {
     unsafe {
-        get_values::<M, f64>(c, Function::GetReal, vr, nvr, value, "Real", |e, m| {
-            // No NaN or infinity ever leaves with fmi2OK.
-            let x: f64 = e.get(m)?;
-            if x.is_finite() {
-                Ok(x)
-            } else {
-                Err(ModelError::NonFiniteOutput(x))
-            }
-        })
+        get_values::<M, f64>(
+            c,
+            Function::GetReal,
+            vr,
+            nvr,
+            value,
+            ApiType::Real,
+            |e, m| {
+                // No NaN or infinity ever leaves with fmi2OK.
+                let x: f64 = e.get(m)?;
+                if x.is_finite() {
+                    Ok(x)
+                } else {
+                    Err(ModelError::NonFiniteOutput(x))
+                }
+            },
+        )
     }
 }
 
@@ -181,7 +189,7 @@ pub unsafe fn get_integer<M: Model>(
             vr,
             nvr,
             value,
-            "Integer",
+            ApiType::Integer,
             |e, m| e.get(m),
         )
     }
@@ -204,7 +212,7 @@ pub unsafe fn get_boolean<M: Model>(
             vr,
             nvr,
             value,
-            "Boolean",
+            ApiType::Boolean,
             |e, m| e.get(m).map(|b| if b { fmi2True } else { fmi2False }),
         )
     }
@@ -221,9 +229,15 @@ pub unsafe fn get_string<M: Model>(
     value: *mut fmi2String,
 ) -> fmi2Status {
     unsafe {
-        get_values::<M, fmi2String>(c, Function::GetString, vr, nvr, value, "String", |_, _| {
-            Err(ModelError::WrongType)
-        })
+        get_values::<M, fmi2String>(
+            c,
+            Function::GetString,
+            vr,
+            nvr,
+            value,
+            ApiType::String,
+            |_, _| Err(ModelError::WrongType),
+        )
     }
 }
 
@@ -244,7 +258,7 @@ pub unsafe fn set_real<M: Model>(
             vr,
             nvr,
             value,
-            "Real",
+            ApiType::Real,
             finite,
             |e, m| e.get(m),
             |e, m, x| e.set(m, x),
@@ -269,7 +283,7 @@ pub unsafe fn set_integer<M: Model>(
             vr,
             nvr,
             value,
-            "Integer",
+            ApiType::Integer,
             |v, x| v.check_integer(x).map_err(|e| e.to_string()),
             |e, m| e.get(m),
             |e, m, x| e.set(m, x),
@@ -294,7 +308,7 @@ pub unsafe fn set_boolean<M: Model>(
             vr,
             nvr,
             value,
-            "Boolean",
+            ApiType::Boolean,
             |_, _| Ok(()),
             |e, m| e.get(m).map(|b| if b { fmi2True } else { fmi2False }),
             |e, m, x| e.set(m, x != 0),
@@ -319,7 +333,7 @@ pub unsafe fn set_string<M: Model>(
             vr,
             nvr,
             value,
-            "String",
+            ApiType::String,
             |_, _| Ok(()),
             |_, _| Err(ModelError::WrongType),
             |_, _, _| Err(ModelError::WrongType),
