@@ -670,3 +670,52 @@ pub const fn joints_from_env(v: Option<&str>) -> usize {
     assert!(n >= 1 && n <= 64, "OFPID_FMU_JOINTS must be in 1..=64");
     n
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type C2 = OfpidController<2>;
+
+    fn var<'a>(t: &'a [Entry<C2>], name: &str) -> &'a Entry<C2> {
+        t.iter().find(|e| e.name == name).unwrap()
+    }
+
+    /// What `tau` must read: the regulator evaluated afresh, bit for bit.
+    fn fresh(m: &C2) -> [f64; 2] {
+        let tau = m.reg.as_ref().unwrap().evaluate(&m.q).unwrap().tau;
+        [tau[0], tau[1]]
+    }
+
+    #[test]
+    fn the_cached_output_follows_inputs_parameters_and_steps() {
+        let t = C2::table();
+        let mut m = C2::new();
+        for e in &t {
+            e.apply_start(&mut m).unwrap();
+        }
+        m.commit(Phase::ExitInitialization).unwrap();
+        let tau = |m: &C2| -> [f64; 2] {
+            [
+                var(&t, "tau[1]").get(m).unwrap(),
+                var(&t, "tau[2]").get(m).unwrap(),
+            ]
+        };
+        var(&t, "q[1]").set(&mut m, 0.3).unwrap();
+        assert_eq!(tau(&m), fresh(&m));
+        assert_eq!(tau(&m), fresh(&m), "read twice");
+        var(&t, "q[2]").set(&mut m, 0.9).unwrap();
+        assert_eq!(tau(&m), fresh(&m), "after an input");
+        var(&t, "kp[1]").set(&mut m, 7.0).unwrap();
+        m.commit(Phase::BetweenSteps).unwrap();
+        assert_eq!(tau(&m), fresh(&m), "after a parameter");
+        let before = tau(&m);
+        let period = m.time_quantum();
+        m.do_step(0.0, period).unwrap();
+        assert_eq!(tau(&m), fresh(&m), "at the next sample instant");
+        assert_ne!(tau(&m), before);
+        m.do_step(period, period / 2.0).unwrap();
+        let held = [m.held.tau[0], m.held.tau[1]];
+        assert_eq!(tau(&m), held, "between samples, the held torque");
+    }
+}
