@@ -38,6 +38,7 @@ use ofpid_core::regulator::Output;
 use ofpid_core::{
     ConfigError, Discretisation, FilterInit, Regulator, RegulatorConfig, RegulatorState, Vector,
 };
+use std::cell::Cell;
 
 /// `controller.discretisation`: the items are the TOML values.
 pub static DISCRETISATION: EnumType = EnumType {
@@ -136,6 +137,12 @@ impl<const N: usize> OfpidController<N> {
     /// Marks the parameters as changed (applied at the next commit).
     fn touch(&mut self) {
         self.dirty = true;
+        self.invalidate();
+    }
+
+    /// Forgets the cached output (an input, a parameter, the time or the state changed).
+    fn invalidate(&mut self) {
+        *self.cache.get_mut() = None;
     }
 
     /// The variable table: every variable once, with its accessor.
@@ -153,7 +160,7 @@ impl<const N: usize> OfpidController<N> {
                     Input,
                     Continuous,
                     real(Some("rad"), 0.0),
-                    field!(m: Self => m.q[j]),
+                    field!(m: Self => m.q[j]).and_then(Self::invalidate),
                 )
             })
             .collect();
@@ -404,6 +411,10 @@ pub struct OfpidController<const N: usize> {
     q: Vector<N>,
     /// The output of the last sample, held until the next.
     held: Output<N>,
+    /// [`Self::output`] as last evaluated, until an input, a parameter, the time or the
+    /// state changes: each `fmi2GetReal` of `tau`, `v`, `integral` reads it, so the
+    /// regulator is evaluated once per sample and input change, not once per value.
+    cache: Cell<Option<Output<N>>>,
     t0: f64,
     time: f64,
     next_sample: u64,
@@ -423,15 +434,21 @@ impl<const N: usize> OfpidController<N> {
     }
 
     /// Torque, velocity estimate and integral: live at a sample instant, held between samples.
+    /// Evaluated once and cached until the next change (a refusal is not cached).
     fn output(&self) -> Result<Output<N>, ModelError> {
-        match &self.reg {
+        if let Some(out) = self.cache.get() {
+            return Ok(out);
+        }
+        let out = match &self.reg {
             None => {
                 let reg = Regulator::new(self.effective()).map_err(fmu_error)?;
-                Ok(reg.evaluate(&self.q)?)
+                reg.evaluate(&self.q)?
             }
-            Some(reg) if self.at_sample_instant() => Ok(reg.evaluate(&self.q)?),
-            Some(_) => Ok(self.held),
-        }
+            Some(reg) if self.at_sample_instant() => reg.evaluate(&self.q)?,
+            Some(_) => self.held,
+        };
+        self.cache.set(Some(out));
+        Ok(out)
     }
 
     /// Whether the bytes restored a sample counter that fits `t0`, `time` and `T` (the one
@@ -469,6 +486,7 @@ impl<const N: usize> Model for OfpidController<N> {
             reg: None,
             q: Vector::zeros(),
             held: zero_output(),
+            cache: Cell::new(None),
             t0: 0.0,
             time: 0.0,
             next_sample: 0,
@@ -478,9 +496,11 @@ impl<const N: usize> Model for OfpidController<N> {
     fn setup_experiment(&mut self, start_time: f64) {
         self.t0 = start_time;
         self.time = start_time;
+        self.invalidate();
     }
 
     fn commit(&mut self, phase: Phase) -> Result<(), ModelError> {
+        self.invalidate();
         match (phase, &mut self.reg) {
             (Phase::ExitInitialization, _) => {
                 self.reg = Some(Regulator::new(self.effective()).map_err(fmu_error)?);
@@ -504,6 +524,7 @@ impl<const N: usize> Model for OfpidController<N> {
     }
 
     fn do_step(&mut self, t: f64, h: f64) -> Result<(), ModelError> {
+        self.invalidate();
         let reg = self
             .reg
             .as_mut()
@@ -521,22 +542,47 @@ impl<const N: usize> Model for OfpidController<N> {
                 param: "sample_period",
             });
         }
+        // What the samples change, to put back if one of them is refused (the model is not
+        // copied: a refused step must leave it as it was).
+        let before = (reg.state(), self.held, self.next_sample);
         // The estimate can be off by one in floating point; the loop is bounded regardless.
         let mut done = 0u64;
+        let mut refused = None;
         while due(self.next_sample) {
             if done > MAX_WORK_PER_STEP {
-                return Err(ModelError::TooMuchWork {
+                refused = Some(ModelError::TooMuchWork {
                     units: done as f64,
                     what: "samples",
                     param: "sample_period",
                 });
+                break;
             }
-            self.held = reg.step_full(&self.q)?;
+            match reg.step_full(&self.q) {
+                Ok(out) => self.held = out,
+                Err(e) => {
+                    refused = Some(e.into());
+                    break;
+                }
+            }
             self.next_sample += 1;
             done += 1;
         }
+        if let Some(e) = refused {
+            // The saved state was accepted before, so it restores.
+            let _ = reg.restore(before.0);
+            (self.held, self.next_sample) = (before.1, before.2);
+            return Err(e);
+        }
         self.time = end;
         Ok(())
+    }
+
+    fn changes_pending(&self) -> bool {
+        self.dirty
+    }
+
+    fn set_changes_pending(&mut self, pending: bool) {
+        self.dirty = pending;
     }
 
     fn time_quantum(&self) -> f64 {
@@ -568,6 +614,7 @@ impl<const N: usize> Model for OfpidController<N> {
     }
 
     fn read_internal(&mut self, r: &mut Reader<'_>) -> Result<(), ModelError> {
+        self.invalidate();
         let n = r.u16()? as usize;
         if n != N {
             return Err(ModelError::Joints {
@@ -623,4 +670,53 @@ pub const fn joints_from_env(v: Option<&str>) -> usize {
     }
     assert!(n >= 1 && n <= 64, "OFPID_FMU_JOINTS must be in 1..=64");
     n
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type C2 = OfpidController<2>;
+
+    fn var<'a>(t: &'a [Entry<C2>], name: &str) -> &'a Entry<C2> {
+        t.iter().find(|e| e.name == name).unwrap()
+    }
+
+    /// What `tau` must read: the regulator evaluated afresh, bit for bit.
+    fn fresh(m: &C2) -> [f64; 2] {
+        let tau = m.reg.as_ref().unwrap().evaluate(&m.q).unwrap().tau;
+        [tau[0], tau[1]]
+    }
+
+    #[test]
+    fn the_cached_output_follows_inputs_parameters_and_steps() {
+        let t = C2::table();
+        let mut m = C2::new();
+        for e in &t {
+            e.apply_start(&mut m).unwrap();
+        }
+        m.commit(Phase::ExitInitialization).unwrap();
+        let tau = |m: &C2| -> [f64; 2] {
+            [
+                var(&t, "tau[1]").get(m).unwrap(),
+                var(&t, "tau[2]").get(m).unwrap(),
+            ]
+        };
+        var(&t, "q[1]").set(&mut m, 0.3).unwrap();
+        assert_eq!(tau(&m), fresh(&m));
+        assert_eq!(tau(&m), fresh(&m), "read twice");
+        var(&t, "q[2]").set(&mut m, 0.9).unwrap();
+        assert_eq!(tau(&m), fresh(&m), "after an input");
+        var(&t, "kp[1]").set(&mut m, 7.0).unwrap();
+        m.commit(Phase::BetweenSteps).unwrap();
+        assert_eq!(tau(&m), fresh(&m), "after a parameter");
+        let before = tau(&m);
+        let period = m.time_quantum();
+        m.do_step(0.0, period).unwrap();
+        assert_eq!(tau(&m), fresh(&m), "at the next sample instant");
+        assert_ne!(tau(&m), before);
+        m.do_step(period, period / 2.0).unwrap();
+        let held = [m.held.tau[0], m.held.tau[1]];
+        assert_eq!(tau(&m), held, "between samples, the held torque");
+    }
 }
