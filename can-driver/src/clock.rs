@@ -1,9 +1,11 @@
 //! The time base of the control loop: a small [`Clock`] trait, the system's CLOCK_MONOTONIC
 //! ([`SystemClock`]) and a hand-set clock for tests ([`ManualClock`]).
 //!
-//! The driver reads time only through its clock, and as seldom as it can (the cycle's start,
-//! the SYNC, each received frame, a feedback deadline that passed); frames it sends are logged
-//! with the latest reading. [`crate::transport::Transport`] deadlines are in the same time base:
+//! The driver reads time only through its clock, once per cycle (at its start): deadlines
+//! derive from that reading, and received frames carry their kernel receive timestamps; frames
+//! it sends are logged with the latest time known. [`Clock::ticks`] is a separate, cheap
+//! counter (no system call) for the cycle's own compute time, never for deadlines or sample
+//! times. [`crate::transport::Transport`] deadlines are in the same time base:
 //! [`SystemClock`] is CLOCK_MONOTONIC, the clock of
 //! [`SocketTransport`](crate::transport::SocketTransport)'s `ppoll` deadlines.
 
@@ -24,6 +26,33 @@ pub trait Clock {
     fn wall_offset_ns(&self) -> u64 {
         0
     }
+    /// A free-running counter of unspecified rate, cheap to read (no system call; the CPU's
+    /// time-stamp counter for [`SystemClock`]), for durations inside a cycle only: its rate is
+    /// calibrated afterwards against [`Clock::now_ns`] readings. `None` if there is none. Not
+    /// counted as a clock read.
+    fn ticks(&self) -> Option<u64> {
+        None
+    }
+}
+
+/// The CPU's time-stamp counter, where there is one readable from user space.
+fn cpu_ticks() -> Option<u64> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: RDTSC has no preconditions on x86_64.
+        Some(unsafe { core::arch::x86_64::_rdtsc() })
+    }
+    #[cfg(target_arch = "aarch64")]
+    {
+        let v: u64;
+        // SAFETY: CNTVCT_EL0 is readable at EL0 on Linux.
+        unsafe { core::arch::asm!("mrs {}, cntvct_el0", out(reg) v) };
+        Some(v)
+    }
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    {
+        None
+    }
 }
 
 /// CLOCK_MONOTONIC (vDSO read, `clock_nanosleep` TIMER_ABSTIME sleeps).
@@ -41,6 +70,10 @@ impl Clock for SystemClock {
 
     fn wall_offset_ns(&self) -> u64 {
         rt::realtime_ns().wrapping_sub(rt::monotonic_ns())
+    }
+
+    fn ticks(&self) -> Option<u64> {
+        cpu_ticks()
     }
 }
 
@@ -90,6 +123,11 @@ impl Clock for ManualClock {
     fn now_ns(&self) -> u64 {
         self.reads.fetch_add(1, Ordering::SeqCst);
         self.now.fetch_add(self.step_ns, Ordering::SeqCst)
+    }
+
+    /// The current time (ns), not counted as a read.
+    fn ticks(&self) -> Option<u64> {
+        Some(self.now.load(Ordering::SeqCst))
     }
 
     /// Jumps to the deadline (a sleep takes no wall time).

@@ -45,8 +45,17 @@ pub struct CycleRecord<const N: usize> {
     pub tau: [f64; N],
     /// Time since the previous cycle started (ns) (0 for the first).
     pub period_ns: u64,
-    /// SYNC sent to the last joint's feedback (ns); `None` if some feedback was missing.
+    /// The cycle's start (the SYNC follows at once) to the kernel receive time of the last
+    /// joint's feedback (ns); `None` if some feedback was missing.
     pub latency_ns: Option<u64>,
+    /// The cycle's start: its one clock reading (ns) and [`crate::clock::Clock::ticks`] then
+    /// (which calibrates the rate of `compute_ticks`).
+    pub start_ns: u64,
+    /// [`crate::clock::Clock::ticks`] at the cycle's start, if the clock has them.
+    pub start_ticks: Option<u64>,
+    /// The cycle's own compute time in ticks: from the feedback complete to the torque frames
+    /// handed to the kernel (running cycles with a regulator step only).
+    pub compute_ticks: Option<u64>,
     /// The cycle started later than its deadline allows (real-time mode only).
     pub late: bool,
 }
@@ -255,8 +264,11 @@ pub struct Summary {
     pub samples: u64,
     /// |period - T| (s).
     pub jitter: Stats,
-    /// SYNC to last feedback (s).
+    /// Cycle start (SYNC) to last feedback (s).
     pub latency: Stats,
+    /// The cycle's own compute time, feedback complete to torque frames handed to the kernel
+    /// (s); empty without a tick counter.
+    pub compute: Stats,
     /// Cycles whose start was late (real-time mode).
     pub late_cycles: u64,
     /// Cycles with some feedback missing.
@@ -285,13 +297,21 @@ impl std::fmt::Display for Summary {
             us(self.jitter.max),
             self.late_cycles
         )?;
-        write!(
+        writeln!(
             f,
             "feedback latency (SYNC -> last TPDO): p50 {:.1} us, p99 {:.1} us, max {:.1} us; missed deadlines: {} cycles with feedback missing or after the deadline",
             us(self.latency.p50),
             us(self.latency.p99),
             us(self.latency.max),
             self.missing_feedback
+        )?;
+        write!(
+            f,
+            "cycle compute (feedback complete -> torque frames to the kernel): p50 {:.1} us, p99 {:.1} us, max {:.1} us (n = {})",
+            us(self.compute.p50),
+            us(self.compute.p99),
+            us(self.compute.max),
+            self.compute.count
         )
     }
 }
@@ -420,6 +440,9 @@ fn write_all<const N: usize>(
 ) -> io::Result<Summary> {
     let mut s = Summary::default();
     let (mut jitter, mut latency) = (Vec::new(), Vec::new());
+    // compute times in ticks, and the first and last (ns, ticks) pair to calibrate them
+    let mut compute = Vec::new();
+    let mut calibration: Option<((u64, u64), (u64, u64))> = None;
     let mut line = String::new();
     // The writer polls instead of blocking in recv: a blocked receiver would make every
     // try_send in the loop wake it (a futex call and, on one CPU, a context switch).
@@ -458,6 +481,13 @@ fn write_all<const N: usize>(
                     None => s.missing_feedback += 1,
                 }
                 s.late_cycles += c.late as u64;
+                if let Some(t) = c.start_ticks {
+                    let p = (c.start_ns, t);
+                    calibration = Some(calibration.map_or((p, p), |(first, _)| (first, p)));
+                }
+                if let Some(t) = c.compute_ticks {
+                    compute.push(t as f64);
+                }
                 if c.k.is_some() {
                     s.samples += 1;
                     if let Some(w) = csv.as_mut() {
@@ -483,6 +513,14 @@ fn write_all<const N: usize>(
     }
     s.jitter = Stats::of(&mut jitter);
     s.latency = Stats::of(&mut latency);
+    if let Some(((n0, t0), (n1, t1))) = calibration {
+        let (dn, dt) = (n1.saturating_sub(n0) as f64, t1.saturating_sub(t0) as f64);
+        if dt > 0.0 {
+            let s_per_tick = dn * 1e-9 / dt;
+            compute.iter_mut().for_each(|c| *c *= s_per_tick);
+            s.compute = Stats::of(&mut compute);
+        }
+    }
     s.dropped = drops.load(Ordering::Relaxed);
     Ok(s)
 }

@@ -1,10 +1,14 @@
 //! The CAN I/O the driver loop uses: a [`Transport`] trait and its SocketCAN CAN_RAW
-//! implementation with kernel receive filters and error frames.
+//! implementation with kernel receive filters, error frames and kernel receive timestamps.
 //!
 //! The socket is non-blocking; [`Transport::recv`] waits with `ppoll` until an absolute
-//! CLOCK_MONOTONIC deadline, so the loop never blocks past its own deadline. Neither call
-//! allocates. [`Transport::restart`] is the recovery after bus-off (netlink for SocketCAN);
-//! the driver decides when to call it.
+//! CLOCK_MONOTONIC deadline, computed from the caller's latest knowledge of the time (the
+//! transport never reads the clock on its normal path), so the loop never blocks past its own
+//! deadline by more than that knowledge is stale. Frames come with their kernel receive
+//! timestamp (`SO_TIMESTAMPNS`, read from the `recvmsg` control message into a buffer owned by
+//! the transport). [`Transport::send_all`] hands several frames to the kernel in one
+//! `sendmmsg`. No call allocates. [`Transport::restart`] is the recovery after bus-off
+//! (netlink for SocketCAN); the driver decides when to call it.
 
 use std::io;
 use std::os::fd::AsRawFd;
@@ -13,14 +17,34 @@ use socketcan::{CanFilter, CanFrame, CanSocket, Socket, SocketOptions};
 
 use crate::rt::monotonic_ns;
 
+/// A received frame and, where the transport has one, its kernel receive timestamp.
+#[derive(Clone, Copy, Debug)]
+pub struct Received {
+    /// The frame.
+    pub frame: CanFrame,
+    /// Kernel receive time (ns since the Unix epoch, CLOCK_REALTIME, as `SO_TIMESTAMPNS`
+    /// reports it); `None` if the transport has no timestamps.
+    pub wall_ns: Option<u64>,
+}
+
 /// Frame I/O with deadlines.
 pub trait Transport {
     /// Sends one frame; a full transmit queue is retried briefly, then reported as
     /// `WouldBlock`.
     fn send(&mut self, frame: &CanFrame) -> io::Result<()>;
+    /// Sends `frames` in order, with as few system calls as the transport allows; `ok[i]`
+    /// tells whether `frames[i]` was handed to the kernel (each frame as [`Transport::send`]
+    /// would). `ok` is at least as long as `frames`.
+    fn send_all(&mut self, frames: &[CanFrame], ok: &mut [bool]) {
+        for (f, o) in frames.iter().zip(ok.iter_mut()) {
+            *o = self.send(f).is_ok();
+        }
+    }
     /// The next received frame, waiting until CLOCK_MONOTONIC `deadline_ns` at most;
-    /// `Ok(None)` at the deadline. A deadline in the past only drains what is queued.
-    fn recv(&mut self, deadline_ns: u64) -> io::Result<Option<CanFrame>>;
+    /// `Ok(None)` at the deadline. `now_ns` is the caller's latest knowledge of the time (at
+    /// most the true time): the wait lasts `deadline_ns - now_ns` at most. A deadline not
+    /// after `now_ns` only drains what is queued.
+    fn recv(&mut self, deadline_ns: u64, now_ns: u64) -> io::Result<Option<Received>>;
     /// Restarts the CAN controller after bus-off. Unsupported by default.
     fn restart(&mut self) -> io::Result<()> {
         Err(io::ErrorKind::Unsupported.into())
@@ -61,18 +85,48 @@ impl std::fmt::Display for IoFailure {
     }
 }
 
+/// Frames per `sendmmsg` call (longer lists take several calls).
+const SEND_BATCH: usize = 16;
+
+/// Room for the control messages of one received frame: one `SCM_TIMESTAMPNS` (a
+/// `timespec`), with space to spare for one more (`u64` for the alignment of `cmsghdr`).
+const CMSG_WORDS: usize = 16;
+
 /// A CAN_RAW socket on one interface.
-#[derive(Debug)]
 pub struct SocketTransport {
     socket: CanSocket,
     iface: String,
     /// How long a send may retry a full queue (ns).
     pub send_retry_ns: u64,
+    /// Kernel receive timestamps are on (`SO_TIMESTAMPNS`).
+    timestamps: bool,
+    /// The receive buffers, owned so that `recvmsg` needs no allocation.
+    rx_frame: libc::can_frame,
+    rx_cmsg: [u64; CMSG_WORDS],
+    /// Send buffers of one `sendmmsg` call.
+    tx_frames: [libc::can_frame; SEND_BATCH],
+}
+
+impl std::fmt::Debug for SocketTransport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SocketTransport")
+            .field("socket", &self.socket)
+            .field("iface", &self.iface)
+            .field("send_retry_ns", &self.send_retry_ns)
+            .field("timestamps", &self.timestamps)
+            .finish_non_exhaustive()
+    }
+}
+
+fn zero_frame() -> libc::can_frame {
+    // SAFETY: can_frame is plain data; all zeros is a valid value.
+    unsafe { std::mem::zeroed() }
 }
 
 impl SocketTransport {
     /// Opens `iface` admitting only standard data frames with the given IDs (kernel
-    /// filters; an empty list admits nothing but error frames), plus every error frame.
+    /// filters; an empty list admits nothing but error frames), plus every error frame, with
+    /// kernel receive timestamps.
     pub fn open(iface: &str, receive_ids: &[u16]) -> io::Result<SocketTransport> {
         let socket = CanSocket::open(iface).map_err(|e| {
             io::Error::new(e.kind(), format!("cannot open CAN interface {iface}: {e}"))
@@ -89,10 +143,15 @@ impl SocketTransport {
         }
         socket.set_error_filter_accept_all()?;
         socket.set_nonblocking(true)?;
+        socket.set_recv_timestamp(true)?;
         Ok(SocketTransport {
             socket,
             iface: iface.into(),
             send_retry_ns: 2_000_000,
+            timestamps: true,
+            rx_frame: zero_frame(),
+            rx_cmsg: [0; CMSG_WORDS],
+            tx_frames: [zero_frame(); SEND_BATCH],
         })
     }
 
@@ -105,22 +164,99 @@ impl SocketTransport {
     pub fn socket(&self) -> &CanSocket {
         &self.socket
     }
+
+    /// One `recvmsg`: the frame and its kernel timestamp (`SCM_TIMESTAMPNS`).
+    fn recv_one(&mut self) -> io::Result<Received> {
+        let mut iov = libc::iovec {
+            iov_base: (&mut self.rx_frame as *mut libc::can_frame).cast(),
+            iov_len: std::mem::size_of::<libc::can_frame>(),
+        };
+        // SAFETY: msghdr is plain data; zeroed is valid (no name, no flags).
+        let mut msg: libc::msghdr = unsafe { std::mem::zeroed() };
+        msg.msg_iov = &mut iov;
+        msg.msg_iovlen = 1;
+        msg.msg_control = self.rx_cmsg.as_mut_ptr().cast();
+        msg.msg_controllen = std::mem::size_of_val(&self.rx_cmsg) as _;
+        // SAFETY: the iovec and the control buffer are valid for their lengths and outlive
+        // the call.
+        let n = unsafe { libc::recvmsg(self.socket.as_raw_fd(), &mut msg, libc::MSG_DONTWAIT) };
+        if n < 0 {
+            return Err(io::Error::last_os_error());
+        }
+        if (n as usize) < std::mem::size_of::<libc::can_frame>() {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                "short CAN frame",
+            ));
+        }
+        let mut wall_ns = None;
+        if self.timestamps {
+            // SAFETY: msg was filled by recvmsg; the CMSG_* macros stay inside
+            // msg_controllen.
+            unsafe {
+                let mut c = libc::CMSG_FIRSTHDR(&msg);
+                while !c.is_null() {
+                    if (*c).cmsg_level == libc::SOL_SOCKET
+                        && (*c).cmsg_type == libc::SCM_TIMESTAMPNS
+                    {
+                        let ts =
+                            std::ptr::read_unaligned(libc::CMSG_DATA(c) as *const libc::timespec);
+                        wall_ns = Some(ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64);
+                    }
+                    c = libc::CMSG_NXTHDR(&msg, c);
+                }
+            }
+        }
+        Ok(Received {
+            frame: CanFrame::from(self.rx_frame),
+            wall_ns,
+        })
+    }
+
+    /// One `sendmmsg` of `frames` (at most [`SEND_BATCH`]): how many the kernel took, or
+    /// the error of the first one if it took none.
+    fn send_batch(&mut self, frames: &[CanFrame]) -> io::Result<usize> {
+        let n = frames.len().min(SEND_BATCH);
+        for (dst, f) in self.tx_frames.iter_mut().zip(&frames[..n]) {
+            *dst = *AsRef::<libc::can_frame>::as_ref(f);
+        }
+        let size = std::mem::size_of::<libc::can_frame>();
+        let mut iov: [libc::iovec; SEND_BATCH] = std::array::from_fn(|i| libc::iovec {
+            iov_base: (&mut self.tx_frames[i] as *mut libc::can_frame).cast(),
+            iov_len: size,
+        });
+        // SAFETY: mmsghdr is plain data; zeroed is valid (no name, no control data).
+        let mut msgs: [libc::mmsghdr; SEND_BATCH] = unsafe { std::mem::zeroed() };
+        for (m, v) in msgs.iter_mut().zip(iov.iter_mut()) {
+            m.msg_hdr.msg_iov = v;
+            m.msg_hdr.msg_iovlen = 1;
+        }
+        // SAFETY: n valid messages whose iovecs point into self.tx_frames, alive for the call.
+        let r = unsafe {
+            libc::sendmmsg(
+                self.socket.as_raw_fd(),
+                msgs.as_mut_ptr(),
+                n as _,
+                libc::MSG_DONTWAIT,
+            )
+        };
+        if r < 0 {
+            Err(io::Error::last_os_error())
+        } else {
+            Ok(r as usize)
+        }
+    }
 }
 
 fn is_full(e: &io::Error) -> bool {
     e.kind() == io::ErrorKind::WouldBlock || e.raw_os_error() == Some(libc::ENOBUFS)
 }
 
-/// Waits until `fd` is readable or `deadline_ns` passes. Returns false on timeout.
-fn wait_readable(fd: i32, deadline_ns: u64) -> io::Result<bool> {
-    let now = monotonic_ns();
-    if now >= deadline_ns {
-        return Ok(false);
-    }
-    let left = deadline_ns - now;
+/// Waits until `fd` is readable or `left_ns` passes. Returns false on timeout.
+fn wait_readable(fd: i32, left_ns: u64) -> io::Result<bool> {
     let ts = libc::timespec {
-        tv_sec: (left / 1_000_000_000) as libc::time_t,
-        tv_nsec: (left % 1_000_000_000) as libc::c_long,
+        tv_sec: (left_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (left_ns % 1_000_000_000) as libc::c_long,
     };
     let mut pfd = libc::pollfd {
         fd,
@@ -159,15 +295,59 @@ impl Transport for SocketTransport {
         }
     }
 
-    fn recv(&mut self, deadline_ns: u64) -> io::Result<Option<CanFrame>> {
+    /// One `sendmmsg` for up to 16 frames. When the kernel takes only some, the rest are sent
+    /// again from the first it refused: a full queue is retried as [`Transport::send`] does,
+    /// any other error fails that frame alone.
+    fn send_all(&mut self, frames: &[CanFrame], ok: &mut [bool]) {
+        let mut i = 0;
+        let mut until = 0;
+        while i < frames.len() {
+            match self.send_batch(&frames[i..]) {
+                Ok(n) if n > 0 => {
+                    ok[i..i + n].fill(true);
+                    i += n;
+                    until = 0;
+                }
+                Ok(_) => {
+                    ok[i] = false;
+                    i += 1;
+                }
+                Err(e) if is_full(&e) => {
+                    let now = monotonic_ns();
+                    if until == 0 {
+                        until = now + self.send_retry_ns;
+                    } else if now >= until {
+                        ok[i] = false;
+                        i += 1;
+                        until = 0;
+                        continue;
+                    }
+                    std::thread::yield_now();
+                }
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(_) => {
+                    ok[i] = false;
+                    i += 1;
+                }
+            }
+        }
+    }
+
+    fn recv(&mut self, deadline_ns: u64, now_ns: u64) -> io::Result<Option<Received>> {
+        let mut waited = false;
         loop {
-            match self.socket.read_frame() {
-                Ok(f) => return Ok(Some(f)),
+            match self.recv_one() {
+                Ok(r) => return Ok(Some(r)),
                 Err(e)
                     if e.kind() == io::ErrorKind::WouldBlock
                         || e.kind() == io::ErrorKind::Interrupted =>
                 {
-                    if !wait_readable(self.socket.as_raw_fd(), deadline_ns)? {
+                    // one wait for the whole time left; after it, only what is queued
+                    if waited || deadline_ns <= now_ns {
+                        return Ok(None);
+                    }
+                    waited = true;
+                    if !wait_readable(self.socket.as_raw_fd(), deadline_ns - now_ns)? {
                         return Ok(None);
                     }
                 }

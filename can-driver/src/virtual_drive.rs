@@ -219,8 +219,9 @@ impl<P: Plant<N>, T: Transport, const N: usize> VirtualDrive<P, T, N> {
             } else {
                 now + 20_000_000
             };
-            if let Some(frame) = self.transport.recv(deadline.min(self.next_heartbeat_ns))? {
-                self.on_frame(&frame)?;
+            let until = deadline.min(self.next_heartbeat_ns);
+            if let Some(r) = self.transport.recv(until, now)? {
+                self.on_frame(&r.frame)?;
             }
             if self.realtime {
                 let now = monotonic_ns();

@@ -23,6 +23,7 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
             return Some(o);
         }
         let start_ns = self.read_clock();
+        let start_ticks = self.clock.ticks();
         let s = self.settings;
         let late = !s.lockstep && start_ns > due_ns + (s.period_ns - s.feedback_deadline_ns);
         let period_ns = if self.cycle == 0 {
@@ -34,36 +35,45 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
         for l in &mut self.links {
             l.fresh = false;
         }
-        // 1. what arrived since the last cycle
+        // 1. what arrived since the last cycle (received before `start_ns`)
         if let Err(e) = self.collect(0, false) {
             return Some(self.fail(e));
         }
         self.bring_up(start_ns);
-        // 2. SYNC
+        // 2. SYNC, sent at the cycle's start as far as the loop knows
         let sync = canopen::encode_sync::<CanFrame>(s.sync_id);
         let ok = self.transport.send(&sync).is_ok();
-        let sync_ns = self.read_clock();
-        let at = sync_ns.wrapping_add(self.wall_offset_ns);
+        let at = start_ns.wrapping_add(self.wall_offset_ns);
         record_tx(&self.telemetry, self.cycle, at, &sync, ok);
-        // 3. feedback
-        let until = if s.lockstep {
-            sync_ns + s.lockstep_timeout_ns
-        } else {
-            start_ns + s.feedback_deadline_ns
-        };
+        // 3. feedback, until a deadline derived from the cycle's one clock reading
+        let until = start_ns
+            + if s.lockstep {
+                s.lockstep_timeout_ns
+            } else {
+                s.feedback_deadline_ns
+            };
         let all_fresh = match self.collect(until, true) {
             Ok(all) => all,
             Err(e) => return Some(self.fail(e)),
         };
+        let feedback_ticks = self.clock.ticks();
         let feedback_ns = self.now_ns;
-        let latency_ns = all_fresh.then_some(feedback_ns - sync_ns);
+        let latency_ns = all_fresh.then_some(feedback_ns - start_ns);
 
         if self.phase == Phase::Starting {
             self.starting(start_ns, all_fresh, stop_requested);
         }
         let mut running_k = None;
+        let mut compute_ticks = None;
         if self.phase == Phase::Running {
             running_k = self.running(feedback_ns, all_fresh, stop_requested);
+            if running_k.is_some() && self.phase == Phase::Running {
+                compute_ticks = self
+                    .clock
+                    .ticks()
+                    .zip(feedback_ticks)
+                    .map(|(end, fb)| end.wrapping_sub(fb));
+            }
         }
         if let Phase::Stopping { reason, cycles } = self.phase {
             self.stopping(reason, cycles, &sync);
@@ -76,6 +86,9 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
             tau: self.tau.into(),
             period_ns,
             latency_ns,
+            start_ns,
+            start_ticks,
+            compute_ticks,
             late,
         };
         self.telemetry.emit(Record::Cycle(rec));
@@ -92,31 +105,39 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
 
     /// Receives until `until_ns` (a deadline in the past only drains the queue); with
     /// `current` the frames are this cycle's feedback, and the wait ends early once every joint
-    /// has reported. Returns whether every joint has.
+    /// has reported. Returns whether every joint has. No clock read: a frame's time is its
+    /// kernel receive timestamp, kept inside the window it was received in (before the
+    /// cycle's start for the drain, from the latest time known to `until_ns` for feedback);
+    /// without a timestamp, the latest time known.
     fn collect(&mut self, until_ns: u64, current: bool) -> Result<bool, IoFailure> {
         loop {
             if current && self.links.iter().all(|l| l.fresh) {
                 return Ok(true);
             }
-            match self.transport.recv(until_ns) {
-                Ok(Some(f)) => {
-                    let now = self.read_clock();
-                    self.handle(&f, now, current);
-                }
-                Ok(None) => {
+            match self.transport.recv(until_ns, self.now_ns) {
+                Ok(Some(r)) => {
+                    let known = self.now_ns;
+                    let at = r.wall_ns.map_or(known, |w| {
+                        let t = w.wrapping_sub(self.wall_offset_ns);
+                        if current {
+                            t.clamp(known, until_ns.max(known))
+                        } else {
+                            t.min(known)
+                        }
+                    });
                     if current {
-                        // the wait ended at its deadline: that is the feedback time
-                        self.read_clock();
+                        self.now_ns = at;
                     }
-                    return Ok(current && self.links.iter().all(|l| l.fresh));
+                    self.handle(&r.frame, at, r.wall_ns, current);
                 }
+                Ok(None) => return Ok(current && self.links.iter().all(|l| l.fresh)),
                 Err(e) => return Err(IoFailure::from(&e)),
             }
         }
     }
 
-    fn handle(&mut self, frame: &CanFrame, now: u64, current: bool) {
-        self.log_rx(frame, now);
+    fn handle(&mut self, frame: &CanFrame, now: u64, wall_ns: Option<u64>, current: bool) {
+        self.log_rx(frame, now, wall_ns);
         if let CanFrame::Error(e) = frame {
             let data: &libc::can_frame = frame.as_ref();
             let error = BusError::decode(e.error_bits(), &data.data);
@@ -181,10 +202,16 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
         self.event(Event::NmtStart { joint: j });
     }
 
+    /// One command frame per joint, handed to the kernel together.
     fn command_all(&mut self, command: impl Fn(usize) -> DriveCommand) {
-        for j in 0..N {
-            let (frame, _) = self.links[j].drive.command::<CanFrame>(command(j));
-            self.send(&frame);
+        let links = &mut self.links;
+        let frames: [CanFrame; N] =
+            core::array::from_fn(|j| links[j].drive.command::<CanFrame>(command(j)).0);
+        let mut ok = [false; N];
+        self.transport.send_all(&frames, &mut ok);
+        let at = self.now_ns.wrapping_add(self.wall_offset_ns);
+        for (f, &o) in frames.iter().zip(&ok) {
+            record_tx(&self.telemetry, self.cycle, at, f, o);
         }
     }
 

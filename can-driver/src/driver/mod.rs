@@ -20,9 +20,15 @@
 //! state machine walked one transition per cycle). The first cycle whose feedback shows every
 //! drive enabled is sample k = 0, t = 0.
 //!
-//! Time is read only through the driver's [`Clock`], a few times per cycle: at its start, after
-//! SYNC, at each received frame, and when a feedback wait ends at its deadline; sent frames
-//! are logged with the latest reading.
+//! Time is read only through the driver's [`Clock`], once per cycle, at its start (a clock read
+//! is a system call in some environments, about 7 us in a user-mode-linux guest): the feedback
+//! deadline derives from it, the SYNC goes out at once and counts as sent then, and received
+//! frames are timed by their kernel receive timestamps ([`Transport::recv`]; converted to the
+//! clock's time base with the wall-clock offset read at construction, and clamped to the
+//! window in which they were received). Sent frames are logged with the latest time known.
+//! A cycle's torque frames go to the kernel together ([`Transport::send_all`]: one `sendmmsg`
+//! on SocketCAN). The cycle's own compute time (feedback complete to torque frames handed to
+//! the kernel) is measured with [`Clock::ticks`], a counter that is not the clock.
 //!
 //! The cycle does no heap allocation, takes no lock and does no I/O besides the CAN socket
 //! (telemetry goes through a bounded channel with `try_send`); `tests/vcan_alloc.rs` proves
@@ -86,7 +92,8 @@ pub struct Driver<T: Transport, P: DriveProtocol, const N: usize, C: Clock = Sys
     cycle: u64,
     k: u64,
     tau: Vector<N>,
-    /// the latest clock reading (sent frames are logged with it)
+    /// the latest time known: the cycle's clock reading, or a later frame's receive time
+    /// (sent frames are logged with it)
     now_ns: u64,
     last_start_ns: u64,
     running_since_ns: u64,
@@ -222,15 +229,16 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
         });
     }
 
-    fn log_rx(&self, frame: &CanFrame, at_ns: u64) {
+    /// Logs a received frame at its kernel timestamp `wall_ns`, if any, else at `at_ns`.
+    fn log_rx(&self, frame: &CanFrame, at_ns: u64, wall_ns: Option<u64>) {
         self.telemetry.emit(Record::Frame {
-            wall_ns: at_ns.wrapping_add(self.wall_offset_ns),
+            wall_ns: wall_ns.unwrap_or(at_ns.wrapping_add(self.wall_offset_ns)),
             dir: Direction::Rx,
             frame: *frame,
         });
     }
 
-    /// Sends `frame`, logged at the latest clock reading; a failure is an event (a lost frame,
+    /// Sends `frame`, logged at the latest time known; a failure is an event (a lost frame,
     /// as on a busy bus), not the end of the loop.
     fn send(&mut self, frame: &CanFrame) -> bool {
         let at = self.now_ns.wrapping_add(self.wall_offset_ns);

@@ -9,8 +9,9 @@ use crate::transport::Transport;
 
 /// Runs cycles at absolute deadlines ([`Clock::sleep_until`]; CLOCK_MONOTONIC
 /// `clock_nanosleep` TIMER_ABSTIME for [`SystemClock`]) until the driver is done. `stop` is
-/// the SIGINT/SIGTERM flag. In lock-step mode a stall does not make the loop catch up with a
-/// burst of cycles: the schedule restarts from now.
+/// the SIGINT/SIGTERM flag. A stall does not make the loop catch up with a burst of cycles:
+/// the lost slots are skipped (judged by the latest time the cycle knew, so the pacer adds no
+/// clock read of its own).
 pub fn run<T: Transport, P: DriveProtocol, const N: usize, C: Clock>(
     driver: &mut Driver<T, P, N, C>,
     stop: &AtomicBool,
@@ -23,7 +24,8 @@ pub fn run<T: Transport, P: DriveProtocol, const N: usize, C: Clock>(
             return outcome;
         }
         next += period;
-        let now = driver.clock.now_ns();
+        // no clock read of its own: the latest time the cycle knows
+        let now = driver.now_ns;
         if now > next + period {
             // a stall of more than a period: skip the lost slots instead of bursting
             next += (now - next) / period * period;

@@ -44,12 +44,22 @@ impl Transport for Bus {
         self.sent.borrow_mut().push(*frame);
         Ok(())
     }
-    fn recv(&mut self, _deadline_ns: u64) -> io::Result<Option<CanFrame>> {
+    fn recv(
+        &mut self,
+        _deadline_ns: u64,
+        _now_ns: u64,
+    ) -> io::Result<Option<crate::transport::Received>> {
         self.recvs += 1;
         if self.fail_recv_after.is_some_and(|n| self.recvs > n) {
             return Err(io::Error::from_raw_os_error(libc::ENETDOWN));
         }
-        Ok(self.inbox.pop_front())
+        Ok(self
+            .inbox
+            .pop_front()
+            .map(|frame| crate::transport::Received {
+                frame,
+                wall_ns: None,
+            }))
     }
     fn restart(&mut self) -> io::Result<()> {
         self.restarts.set(self.restarts.get() + 1);
@@ -172,7 +182,7 @@ fn a_non_finite_position_stops_with_zero_torque() {
 }
 
 #[test]
-fn a_running_cycle_reads_the_clock_once_per_frame_and_twice_besides() {
+fn a_running_cycle_reads_the_clock_once() {
     let (can, joints) = two_joints();
     let bus = Bus {
         tpdo_ids: joints.iter().map(|j| j.tpdo_id).collect(),
@@ -194,8 +204,8 @@ fn a_running_cycle_reads_the_clock_once_per_frame_and_twice_besides() {
     clock.set(i * 1_000_000);
     assert_eq!(d.cycle(i * 1_000_000, false), None);
     assert_eq!(d.samples(), 6);
-    // start, after SYNC, and one per TPDO (2 joints)
-    assert_eq!(clock.reads() - before, 4);
+    // at its start only: deadlines derive from it, frames carry their own times
+    assert_eq!(clock.reads() - before, 1);
     assert_eq!(run_cycles(&mut d, &clock, 1000), Some(Outcome::Completed));
     assert_eq!(d.samples(), 21);
     drop(d);
