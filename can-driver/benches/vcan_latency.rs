@@ -116,6 +116,55 @@ fn sleep_loop_jitter(period_ns: u64, n: usize) -> Stats {
     Stats::of(&mut jitter)
 }
 
+/// One run of the driver in real-time mode against the virtual drive (`--realtime`) for 2 s,
+/// timed by the observer: per cycle, last TPDO (feedback in) -> first and last RPDO (torque
+/// out); and the driver's own telemetry summary.
+fn driver_latency(setup: &Setup, iface: &str) -> (Stats, Stats, Run) {
+    let stop = Arc::new(AtomicBool::new(false));
+    let obs = observe(iface, stop.clone());
+    let dir = scratch("bench");
+    let vd = Virtual::start(setup, iface, FaultPlan::default(), true);
+    let run = drive(setup, iface, false, Some(2.0), &dir);
+    vd.finish();
+    stop.store(true, Ordering::Relaxed);
+    let seen = obs.join().unwrap();
+    let (mut first, mut last) = (Vec::new(), Vec::new());
+    let syncs: Vec<usize> = seen
+        .iter()
+        .enumerate()
+        .filter(|(_, (_, id))| *id == 0x080)
+        .map(|(i, _)| i)
+        .collect();
+    let torque = |id: u16| id == 0x201 || id == 0x202;
+    for w in syncs.windows(2) {
+        let cycle = &seen[w[0] + 1..w[1]];
+        let Some(tp) = cycle
+            .iter()
+            .rposition(|(_, id)| *id == 0x181 || *id == 0x182)
+        else {
+            continue;
+        };
+        let after = &cycle[tp + 1..];
+        // both torque frames after both feedback frames: a running cycle
+        if after.iter().filter(|(_, id)| torque(*id)).count() == 2 {
+            let a = after.iter().find(|(_, id)| torque(*id)).unwrap();
+            let b = after.iter().rfind(|(_, id)| torque(*id)).unwrap();
+            first.push(a.0 - cycle[tp].0);
+            last.push(b.0 - cycle[tp].0);
+        }
+    }
+    (Stats::of(&mut first), Stats::of(&mut last), run)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
 fn main() {
     let iface = "vcan0";
     require_can(iface);
@@ -125,97 +174,103 @@ fn main() {
     let setup = resolve(config);
     let period_ns = (setup.period() * 1e9).round() as u64;
     let realtime = setup.can("bench").unwrap().config.realtime.clone();
-    let echo = echo_latency(iface, period_ns, 2000, realtime);
-    let floor = sleep_loop_jitter(period_ns, 2000);
-
-    let stop = Arc::new(AtomicBool::new(false));
-    let obs = observe(iface, stop.clone());
-    let dir = scratch("bench");
-    let vd = Virtual::start(&setup, iface, FaultPlan::default(), true);
-    let run = drive(&setup, iface, false, Some(2.0), &dir);
-    vd.finish();
-    stop.store(true, Ordering::Relaxed);
-    let seen = obs.join().unwrap();
-    // per cycle: last TPDO (feedback in) -> first and last RPDO (torque out)
-    let (mut first, mut last) = (Vec::new(), Vec::new());
-    let syncs: Vec<usize> = seen
-        .iter()
-        .enumerate()
-        .filter(|(_, (_, id))| *id == 0x080)
-        .map(|(i, _)| i)
-        .collect();
-    for w in syncs.windows(2) {
-        let cycle = &seen[w[0] + 1..w[1]];
-        let tpdo = cycle
-            .iter()
-            .rposition(|(_, id)| *id == 0x181 || *id == 0x182);
-        let Some(tp) = tpdo else { continue };
-        let after = &cycle[tp + 1..];
-        if let (Some(a), Some(b)) = (
-            after.iter().find(|(_, id)| *id == 0x201 || *id == 0x202),
-            after.iter().rfind(|(_, id)| *id == 0x201 || *id == 0x202),
-        ) {
-            // both torque frames after both feedback frames: a running cycle
-            if after
-                .iter()
-                .filter(|(_, id)| *id == 0x201 || *id == 0x202)
-                .count()
-                == 2
-            {
-                first.push(a.0 - cycle[tp].0);
-                last.push(b.0 - cycle[tp].0);
-            }
-        }
-    }
-    let (first, last) = (Stats::of(&mut first), Stats::of(&mut last));
+    // rounds in the same guest boot: each one the echo baseline, then the driver
+    let rounds: usize = std::env::var("OFPID_BENCH_ROUNDS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3);
     let host = std::env::var("OFPID_HOST").unwrap_or_else(|_| "unknown host".into());
     let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
     let guest = match std::env::var_os("VCANVM") {
         Some(_) => "user-mode-linux guest (scripts/vcan-vm.sh)",
         None => "native vcan",
     };
-    println!("machine: {host}; run in: {guest} with {cpus} CPU(s)");
-    println!(
-        "echo (read on one CAN_RAW socket, reply on another):  {}",
-        us(&echo)
-    );
-    println!(
-        "driver, last feedback in -> first torque out:          {}",
-        us(&first)
-    );
-    println!(
-        "driver, last feedback in -> last torque out:           {}",
-        us(&last)
-    );
-    println!(
-        "ratio driver/echo (first torque frame): p50 {:.2}, p99 {:.2}",
-        first.p50 / echo.p50,
-        first.p99 / echo.p99
-    );
-    println!(
-        "ratio driver/echo (last torque frame):  p50 {:.2}, p99 {:.2}",
-        last.p50 / echo.p50,
-        last.p99 / echo.p99
-    );
+    println!("machine: {host}; run in: {guest} with {cpus} CPU(s); {rounds} rounds");
     let t = setup.period();
+    // per round: echo p50, p99; last torque p50, p99; ratios; compute p50, p99
+    let mut table: Vec<[f64; 8]> = Vec::new();
+    for round in 1..=rounds {
+        let echo = echo_latency(iface, period_ns, 2000, realtime.clone());
+        let floor = sleep_loop_jitter(period_ns, 2000);
+        let (first, last, run) = driver_latency(&setup, iface);
+        println!("--- round {round}");
+        println!(
+            "echo (read on one CAN_RAW socket, reply on another):  {}",
+            us(&echo)
+        );
+        println!(
+            "driver, last feedback in -> first torque out:          {}",
+            us(&first)
+        );
+        println!(
+            "driver, last feedback in -> last torque out:           {}",
+            us(&last)
+        );
+        println!(
+            "driver, own compute (feedback complete -> torque frames to the kernel): {}",
+            us(&run.summary.compute)
+        );
+        println!(
+            "ratio driver/echo (first torque frame): p50 {:.2}, p99 {:.2}",
+            first.p50 / echo.p50,
+            first.p99 / echo.p99
+        );
+        println!(
+            "ratio driver/echo (last torque frame):  p50 {:.2}, p99 {:.2}",
+            last.p50 / echo.p50,
+            last.p99 / echo.p99
+        );
+        println!(
+            "driver outcome {:?}; real-time mode (virtual drive --realtime):",
+            run.outcome
+        );
+        println!("{}", run.summary);
+        println!(
+            "sleep-only loop (clock_nanosleep TIMER_ABSTIME), |dT|: {}",
+            us(&floor)
+        );
+        println!(
+            "ratio driver/sleep-only jitter: p50 {:.2}, p99 {:.2}",
+            run.summary.jitter.p50 / floor.p50,
+            run.summary.jitter.p99 / floor.p99
+        );
+        println!(
+            "period jitter / T: p50 {:.4}, p99 {:.4}, max {:.4}",
+            run.summary.jitter.p50 / t,
+            run.summary.jitter.p99 / t,
+            run.summary.jitter.max / t
+        );
+        table.push([
+            echo.p50,
+            echo.p99,
+            last.p50,
+            last.p99,
+            last.p50 / echo.p50,
+            last.p99 / echo.p99,
+            run.summary.compute.p50,
+            run.summary.compute.p99,
+        ]);
+    }
+    let m = |i: usize| median(table.iter().map(|r| r[i]).collect());
+    println!("=== medians over {rounds} rounds (same guest boot)");
     println!(
-        "driver outcome {:?}; real-time mode (virtual drive --realtime):",
-        run.outcome
+        "echo baseline:                      p50 {:.1} us, p99 {:.1} us",
+        m(0) * 1e6,
+        m(1) * 1e6
     );
-    println!("{}", run.summary);
     println!(
-        "sleep-only loop (clock_nanosleep TIMER_ABSTIME), |dT|: {}",
-        us(&floor)
+        "last feedback in -> last torque out: p50 {:.1} us, p99 {:.1} us",
+        m(2) * 1e6,
+        m(3) * 1e6
     );
     println!(
-        "ratio driver/sleep-only jitter: p50 {:.2}, p99 {:.2}",
-        run.summary.jitter.p50 / floor.p50,
-        run.summary.jitter.p99 / floor.p99
+        "ratio to the echo (median of the rounds' ratios): p50 {:.2}, p99 {:.2}",
+        m(4),
+        m(5)
     );
     println!(
-        "period jitter / T: p50 {:.4}, p99 {:.4}, max {:.4}",
-        run.summary.jitter.p50 / t,
-        run.summary.jitter.p99 / t,
-        run.summary.jitter.max / t
+        "cycle compute:                      p50 {:.1} us, p99 {:.1} us",
+        m(6) * 1e6,
+        m(7) * 1e6
     );
 }
