@@ -7,7 +7,7 @@
 //! counter (no system call) for the cycle's own compute time, never for deadlines or sample
 //! times. [`crate::transport::Transport`] deadlines are in the same time base:
 //! [`SystemClock`] is CLOCK_MONOTONIC, the clock of
-//! [`SocketTransport`](crate::transport::SocketTransport)'s `ppoll` deadlines.
+//! [`SocketTransport`](crate::transport::SocketTransport)'s wait deadlines.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;

@@ -1,10 +1,11 @@
 //! The CAN I/O the driver loop uses: a [`Transport`] trait and its SocketCAN CAN_RAW
 //! implementation with kernel receive filters, error frames and kernel receive timestamps.
 //!
-//! The socket is non-blocking; [`Transport::recv`] waits with `ppoll` until an absolute
-//! CLOCK_MONOTONIC deadline, computed from the caller's latest knowledge of the time (the
-//! transport never reads the clock on its normal path), so the loop never blocks past its own
-//! deadline by more than that knowledge is stale. Frames come with their kernel receive
+//! [`Transport::recv`] waits until an absolute CLOCK_MONOTONIC deadline, computed from the
+//! caller's latest knowledge of the time (the transport never reads the clock on its normal
+//! path), in a blocking `recvmsg` with a receive timeout, so a frame that arrives during the
+//! wait is read by the call that waited; a wait may end after its deadline by as much as that
+//! knowledge is stale, plus [`SocketTransport::wait_slack_ns`] at most. Frames come with their kernel receive
 //! timestamp (`SO_TIMESTAMPNS`, read from the `recvmsg` control message into a buffer owned by
 //! the transport). [`Transport::send_all`] hands several frames to the kernel in one
 //! `sendmmsg`. No call allocates. [`Transport::restart`] is the recovery after bus-off
@@ -98,6 +99,12 @@ pub struct SocketTransport {
     iface: String,
     /// How long a send may retry a full queue (ns).
     pub send_retry_ns: u64,
+    /// How long after its deadline a wait may end (ns), to spare a `setsockopt` before each
+    /// wait: the receive timeout (`SO_RCVTIMEO`) is set again only when the time left to the
+    /// deadline is longer than it, or shorter by more than this slack.
+    pub wait_slack_ns: u64,
+    /// The receive timeout set on the socket (ns; 0 before any).
+    rcv_timeout_ns: u64,
     /// Kernel receive timestamps are on (`SO_TIMESTAMPNS`).
     timestamps: bool,
     /// The receive buffers, owned so that `recvmsg` needs no allocation.
@@ -113,6 +120,7 @@ impl std::fmt::Debug for SocketTransport {
             .field("socket", &self.socket)
             .field("iface", &self.iface)
             .field("send_retry_ns", &self.send_retry_ns)
+            .field("wait_slack_ns", &self.wait_slack_ns)
             .field("timestamps", &self.timestamps)
             .finish_non_exhaustive()
     }
@@ -142,12 +150,16 @@ impl SocketTransport {
             socket.set_filters(&filters)?;
         }
         socket.set_error_filter_accept_all()?;
-        socket.set_nonblocking(true)?;
+        // blocking, for waits that end in the frame itself (no poll before the read); drains
+        // and sends are non-blocking per call (MSG_DONTWAIT)
+        socket.set_nonblocking(false)?;
         socket.set_recv_timestamp(true)?;
         Ok(SocketTransport {
             socket,
             iface: iface.into(),
             send_retry_ns: 2_000_000,
+            wait_slack_ns: 200_000,
+            rcv_timeout_ns: 0,
             timestamps: true,
             rx_frame: zero_frame(),
             rx_cmsg: [0; CMSG_WORDS],
@@ -165,8 +177,9 @@ impl SocketTransport {
         &self.socket
     }
 
-    /// One `recvmsg`: the frame and its kernel timestamp (`SCM_TIMESTAMPNS`).
-    fn recv_one(&mut self) -> io::Result<Received> {
+    /// One `recvmsg`, waiting up to the receive timeout if `wait` (else `MSG_DONTWAIT`): the
+    /// frame and its kernel timestamp (`SCM_TIMESTAMPNS`).
+    fn recv_one(&mut self, wait: bool) -> io::Result<Received> {
         let mut iov = libc::iovec {
             iov_base: (&mut self.rx_frame as *mut libc::can_frame).cast(),
             iov_len: std::mem::size_of::<libc::can_frame>(),
@@ -179,7 +192,8 @@ impl SocketTransport {
         msg.msg_controllen = std::mem::size_of_val(&self.rx_cmsg) as _;
         // SAFETY: the iovec and the control buffer are valid for their lengths and outlive
         // the call.
-        let n = unsafe { libc::recvmsg(self.socket.as_raw_fd(), &mut msg, libc::MSG_DONTWAIT) };
+        let flags = if wait { 0 } else { libc::MSG_DONTWAIT };
+        let n = unsafe { libc::recvmsg(self.socket.as_raw_fd(), &mut msg, flags) };
         if n < 0 {
             return Err(io::Error::last_os_error());
         }
@@ -252,35 +266,13 @@ fn is_full(e: &io::Error) -> bool {
     e.kind() == io::ErrorKind::WouldBlock || e.raw_os_error() == Some(libc::ENOBUFS)
 }
 
-/// Waits until `fd` is readable or `left_ns` passes. Returns false on timeout.
-fn wait_readable(fd: i32, left_ns: u64) -> io::Result<bool> {
-    let ts = libc::timespec {
-        tv_sec: (left_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (left_ns % 1_000_000_000) as libc::c_long,
-    };
-    let mut pfd = libc::pollfd {
-        fd,
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    // SAFETY: one valid pollfd, valid timespec, no signal mask change.
-    let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-    if r < 0 {
-        let e = io::Error::last_os_error();
-        return if e.kind() == io::ErrorKind::Interrupted {
-            Ok(true)
-        } else {
-            Err(e)
-        };
-    }
-    Ok(r > 0)
-}
-
 impl Transport for SocketTransport {
     fn send(&mut self, frame: &CanFrame) -> io::Result<()> {
         let mut until = 0;
         loop {
-            match self.socket.write_frame(frame) {
+            match self.send_batch(std::slice::from_ref(frame)) {
+                Ok(1) => return Ok(()),
+                Ok(_) => return Err(io::ErrorKind::WriteZero.into()),
                 Err(e) if is_full(&e) => {
                     let now = monotonic_ns();
                     if until == 0 {
@@ -290,7 +282,8 @@ impl Transport for SocketTransport {
                     }
                     std::thread::yield_now();
                 }
-                other => return other,
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
+                Err(e) => return Err(e),
             }
         }
     }
@@ -333,24 +326,24 @@ impl Transport for SocketTransport {
         }
     }
 
+    /// A wait is one blocking `recvmsg` with a receive timeout (`SO_RCVTIMEO`), so that a
+    /// frame arriving during the wait costs no further system call; the timeout is set again
+    /// only when it does not fit the time left (see [`SocketTransport::wait_slack_ns`]). In
+    /// a loop whose waits last the same each cycle, it is set once.
     fn recv(&mut self, deadline_ns: u64, now_ns: u64) -> io::Result<Option<Received>> {
-        let mut waited = false;
+        // under a microsecond left (SO_RCVTIMEO's resolution; 0 would mean forever): drain
+        let left = deadline_ns.saturating_sub(now_ns);
+        let wait = left >= 1_000;
+        if wait && (self.rcv_timeout_ns < left || self.rcv_timeout_ns > left + self.wait_slack_ns) {
+            self.socket
+                .set_read_timeout(std::time::Duration::from_nanos(left))?;
+            self.rcv_timeout_ns = left;
+        }
         loop {
-            match self.recv_one() {
+            match self.recv_one(wait) {
                 Ok(r) => return Ok(Some(r)),
-                Err(e)
-                    if e.kind() == io::ErrorKind::WouldBlock
-                        || e.kind() == io::ErrorKind::Interrupted =>
-                {
-                    // one wait for the whole time left; after it, only what is queued
-                    if waited || deadline_ns <= now_ns {
-                        return Ok(None);
-                    }
-                    waited = true;
-                    if !wait_readable(self.socket.as_raw_fd(), deadline_ns - now_ns)? {
-                        return Ok(None);
-                    }
-                }
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(None),
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
                 Err(e) => return Err(e),
             }
         }

@@ -82,7 +82,9 @@ pub fn run(args: &VirtualDriveArgs) -> anyhow::Result<()> {
     let Some(iface) = args.iface.clone().or_else(|| can.config.iface.clone()) else {
         bail!("no CAN interface: give --iface or [can] iface");
     };
-    let transport = SocketTransport::open(&iface, &setup.virtual_drive_receive_ids()?)?;
+    let mut transport = SocketTransport::open(&iface, &setup.virtual_drive_receive_ids()?)?;
+    // its waits differ every time: keep its ticks exact
+    transport.wait_slack_ns = 0;
     let stop =
         ofpid_can::rt::install_stop_signals().context("cannot install SIGINT/SIGTERM handlers")?;
     let mut vd = setup

@@ -105,10 +105,11 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
 
     /// Receives until `until_ns` (a deadline in the past only drains the queue); with
     /// `current` the frames are this cycle's feedback, and the wait ends early once every joint
-    /// has reported. Returns whether every joint has. No clock read: a frame's time is its
-    /// kernel receive timestamp, kept inside the window it was received in (before the
-    /// cycle's start for the drain, from the latest time known to `until_ns` for feedback);
-    /// without a timestamp, the latest time known.
+    /// has reported, or at the first frame received after `until_ns`. Returns whether every
+    /// joint has. No clock read: a frame's time is its kernel receive timestamp, kept inside
+    /// the window it was received in (before the cycle's start for the drain, from the latest
+    /// time known to a period after `until_ns` for feedback); without a timestamp, the latest
+    /// time known.
     fn collect(&mut self, until_ns: u64, current: bool) -> Result<bool, IoFailure> {
         loop {
             if current && self.links.iter().all(|l| l.fresh) {
@@ -117,18 +118,26 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
             match self.transport.recv(until_ns, self.now_ns) {
                 Ok(Some(r)) => {
                     let known = self.now_ns;
-                    let at = r.wall_ns.map_or(known, |w| {
+                    let mut at = known;
+                    let mut in_time = current;
+                    if let Some(w) = r.wall_ns {
                         let t = w.wrapping_sub(self.wall_offset_ns);
                         if current {
-                            t.clamp(known, until_ns.max(known))
+                            // a wait may end a little after its deadline (the transport's
+                            // slack): a frame received after it is not this cycle's feedback
+                            in_time = t <= until_ns;
+                            at = t.clamp(known, until_ns.max(known) + self.settings.period_ns);
                         } else {
-                            t.min(known)
+                            at = t.min(known);
                         }
-                    });
+                    }
                     if current {
                         self.now_ns = at;
                     }
-                    self.handle(&r.frame, at, r.wall_ns, current);
+                    self.handle(&r.frame, at, r.wall_ns, in_time);
+                    if current && !in_time {
+                        return Ok(self.links.iter().all(|l| l.fresh));
+                    }
                 }
                 Ok(None) => return Ok(current && self.links.iter().all(|l| l.fresh)),
                 Err(e) => return Err(IoFailure::from(&e)),

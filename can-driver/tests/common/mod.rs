@@ -73,8 +73,10 @@ pub struct Virtual {
 
 impl Virtual {
     pub fn start(setup: &Setup, iface: &str, plan: FaultPlan, realtime: bool) -> Virtual {
-        let transport =
+        let mut transport =
             SocketTransport::open(iface, &setup.virtual_drive_receive_ids().unwrap()).unwrap();
+        // its waits differ every time: keep its ticks exact
+        transport.wait_slack_ns = 0;
         let mut vd = setup
             .virtual_drive(transport, realtime)
             .unwrap()
