@@ -122,11 +122,20 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
                     let mut in_time = current;
                     if let Some(w) = r.wall_ns {
                         let t = w.wrapping_sub(self.wall_offset_ns);
+                        let period = self.settings.period_ns;
                         if current {
-                            // a wait may end a little after its deadline (the transport's
-                            // slack): a frame received after it is not this cycle's feedback
-                            in_time = t <= until_ns;
-                            at = t.clamp(known, until_ns.max(known) + self.settings.period_ns);
+                            // beyond a period either side of the wait, the timestamp cannot
+                            // be right (the wall clock was set since the offset was read):
+                            // the frame is taken as received now
+                            let plausible = t.saturating_add(period) >= known
+                                && t <= until_ns.saturating_add(period);
+                            if plausible {
+                                // a wait may end a little after its deadline (the
+                                // transport's slack): a frame received after it is not this
+                                // cycle's feedback
+                                in_time = t <= until_ns;
+                                at = t.max(known);
+                            }
                         } else {
                             at = t.min(known);
                         }

@@ -27,6 +27,8 @@ struct Bus {
     restarts: Rc<Cell<u32>>,
     fail_recv_after: Option<u32>,
     recvs: u32,
+    /// kernel receive timestamps: this clock's time plus the delay (ns)
+    stamp: Option<(ManualClock, u64)>,
 }
 
 impl Transport for Bus {
@@ -53,13 +55,14 @@ impl Transport for Bus {
         if self.fail_recv_after.is_some_and(|n| self.recvs > n) {
             return Err(io::Error::from_raw_os_error(libc::ENETDOWN));
         }
+        let wall_ns = self
+            .stamp
+            .as_ref()
+            .map(|(c, delay)| c.ticks().unwrap() + delay);
         Ok(self
             .inbox
             .pop_front()
-            .map(|frame| crate::transport::Received {
-                frame,
-                wall_ns: None,
-            }))
+            .map(|frame| crate::transport::Received { frame, wall_ns }))
     }
     fn restart(&mut self) -> io::Result<()> {
         self.restarts.set(self.restarts.get() + 1);
@@ -179,6 +182,42 @@ fn a_non_finite_position_stops_with_zero_torque() {
     }
     drop(d);
     writer.join().unwrap().unwrap();
+}
+
+/// Real-time mode: frames are timed by their kernel timestamps (the manual clock's wall offset
+/// is 0), not by the clock: feedback stamped before the deadline counts, with its latency;
+/// stamped after it, it does not.
+#[test]
+fn feedback_is_timed_by_its_kernel_timestamp() {
+    for (delay_ns, runs) in [(150_000, true), (700_000, false)] {
+        let (can, joints) = two_joints();
+        let clock = ManualClock::new(0);
+        let bus = Bus {
+            tpdo_ids: joints.iter().map(|j| j.tpdo_id).collect(),
+            counts: 1000,
+            stamp: Some((clock.clone(), delay_ns)),
+            ..Default::default()
+        };
+        let (tx, writer) = telemetry();
+        let settings = DriverSettings::new(&can, 1e-3, false, Some(0.02)).unwrap();
+        let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
+        let mut d =
+            Driver::with_clock(bus, drives, regulator(), settings, tx, clock.clone()).unwrap();
+        let outcome = run_cycles(&mut d, &clock, 200);
+        if runs {
+            assert_eq!(outcome, Some(Outcome::Completed));
+        } else {
+            assert_eq!((outcome, d.samples()), (None, 0));
+        }
+        drop(d);
+        let summary = writer.join().unwrap().unwrap();
+        if runs {
+            assert_eq!(summary.latency.p50, delay_ns as f64 * 1e-9);
+            assert_eq!(summary.missing_feedback, 0);
+        } else {
+            assert_eq!(summary.latency.count, 0);
+        }
+    }
 }
 
 #[test]
