@@ -106,10 +106,9 @@ impl<T: Transport, P: DriveProtocol, const N: usize, C: Clock> Driver<T, P, N, C
     /// Receives until `until_ns` (a deadline in the past only drains the queue); with
     /// `current` the frames are this cycle's feedback, and the wait ends early once every joint
     /// has reported, or at the first frame received after `until_ns`. Returns whether every
-    /// joint has. No clock read: a frame's time is its kernel receive timestamp, kept inside
-    /// the window it was received in (before the cycle's start for the drain, from the latest
-    /// time known to a period after `until_ns` for feedback); without a timestamp, the latest
-    /// time known.
+    /// joint has. No clock read: a frame's time is its kernel receive timestamp, at most the
+    /// cycle's start for the drain, at least the latest time known for feedback (and taken as
+    /// the latest time known if it lies more than a period outside the wait, or is missing).
     fn collect(&mut self, until_ns: u64, current: bool) -> Result<bool, IoFailure> {
         loop {
             if current && self.links.iter().all(|l| l.fresh) {

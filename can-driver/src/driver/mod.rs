@@ -24,8 +24,8 @@
 //! is a system call in some environments, about 7 us in a user-mode-linux guest): the feedback
 //! deadline derives from it, the SYNC goes out at once and counts as sent then, and received
 //! frames are timed by their kernel receive timestamps ([`Transport::recv`]; converted to the
-//! clock's time base with the wall-clock offset read at construction, and clamped to the
-//! window in which they were received). Sent frames are logged with the latest time known.
+//! clock's time base with the wall-clock offset read at construction, and kept to the window
+//! in which they were received). Sent frames are logged with the latest time known.
 //! A cycle's torque frames go to the kernel together ([`Transport::send_all`]: one `sendmmsg`
 //! on SocketCAN). The cycle's own compute time (feedback complete to torque frames handed to
 //! the kernel) is measured with [`Clock::ticks`], a counter that is not the clock.
