@@ -1,11 +1,13 @@
 //! The integrators: the adaptive default against a converged reference, stick-slip events
 //! with adaptive steps, the fixed RK4 selection bit for bit as before, and the settings.
 
+mod common;
+
+use common::Block;
 use ofpid_core::RegulatorConfig;
 use ofpid_plant::{
-    simulate, ActuatorConfig, ArmParams, ArmSim, ClosedLoop, Coulomb, Integrator, IntegratorKind,
-    Matrix, Plant, PlantState, RobotSim, SensorConfig, SimSettings, Trace, TwoLinkArm, Vector,
-    DEFAULT_TOLERANCE,
+    simulate, ActuatorConfig, ArmParams, ArmSim, ClosedLoop, Integrator, IntegratorKind,
+    PlantState, RobotSim, SensorConfig, SimSettings, Trace, TwoLinkArm, Vector, DEFAULT_TOLERANCE,
 };
 
 type V2 = Vector<2>;
@@ -135,37 +137,6 @@ fn stiction_holds_a_joint_below_its_level_exactly_with_adaptive_steps() {
         assert_eq!((sim.q()[0], sim.dq()[0]), (0.1, 0.0));
     }
     assert!(sim.q()[1] != 0.0, "joint 2 moved");
-}
-
-/// A block on a floor (mass `m`, Coulomb level `f`): piecewise-constant acceleration.
-#[derive(Debug, Clone, Copy)]
-struct Block {
-    m: f64,
-    f: f64,
-}
-
-impl Plant<1> for Block {
-    fn mass_matrix(&self, _: &Vector<1>) -> Matrix<1> {
-        Matrix::<1>::new(self.m)
-    }
-    fn coriolis_matrix(&self, _: &Vector<1>, _: &Vector<1>) -> Matrix<1> {
-        Matrix::<1>::zeros()
-    }
-    fn gravity(&self, _: &Vector<1>) -> Vector<1> {
-        Vector::<1>::zeros()
-    }
-    fn potential_energy(&self, _: &Vector<1>) -> f64 {
-        0.0
-    }
-    fn viscous_friction(&self) -> Vector<1> {
-        Vector::<1>::zeros()
-    }
-    fn coulomb_friction(&self) -> Coulomb<1> {
-        Coulomb {
-            positive: Vector::<1>::new(self.f),
-            negative: Vector::<1>::new(self.f),
-        }
-    }
 }
 
 #[test]

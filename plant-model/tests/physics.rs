@@ -1,9 +1,12 @@
 //! Physics of the integrator: accuracy, energy balance, stiction and the brake.
 
+mod common;
+
+use common::Block;
 use ofpid_core::RegulatorConfig;
 use ofpid_plant::{
-    simulate, ActuatorConfig, ArmParams, ArmSim, Coulomb, Matrix, Plant, PlantState, RobotSim,
-    SensorConfig, SimSettings, TwoLinkArm, Vector,
+    simulate, ActuatorConfig, ArmParams, ArmSim, Plant, PlantState, RobotSim, SensorConfig,
+    SimSettings, TwoLinkArm, Vector,
 };
 
 type V2 = Vector<2>;
@@ -193,37 +196,6 @@ fn a_sliding_joint_comes_to_rest_and_stays_without_chatter() {
     let g = TwoLinkArm::paper().gravity(&rest.q);
     assert!(g[0].abs() <= 8.049 && g[1].abs() <= 1.734, "{g:?}");
     assert!(rest.q.amax() > 0.01, "it slid some way first: {:?}", rest.q);
-}
-
-/// One joint with inertia `m`, Coulomb level `f`, no gravity or damping.
-#[derive(Debug, Clone, Copy)]
-struct Block {
-    m: f64,
-    f: f64,
-}
-
-impl Plant<1> for Block {
-    fn mass_matrix(&self, _: &Vector<1>) -> Matrix<1> {
-        Matrix::<1>::new(self.m)
-    }
-    fn coriolis_matrix(&self, _: &Vector<1>, _: &Vector<1>) -> Matrix<1> {
-        Matrix::<1>::zeros()
-    }
-    fn gravity(&self, _: &Vector<1>) -> Vector<1> {
-        Vector::<1>::zeros()
-    }
-    fn potential_energy(&self, _: &Vector<1>) -> f64 {
-        0.0
-    }
-    fn viscous_friction(&self) -> Vector<1> {
-        Vector::<1>::zeros()
-    }
-    fn coulomb_friction(&self) -> Coulomb<1> {
-        Coulomb {
-            positive: Vector::<1>::new(self.f),
-            negative: Vector::<1>::new(self.f),
-        }
-    }
 }
 
 #[test]
