@@ -100,6 +100,26 @@ fn telemetry() -> (
     spawn_writer::<2>(opts, 1 << 16).unwrap()
 }
 
+/// A driver of `joints` over `bus` on `clock` (lock-step or real time, for
+/// `duration` s), and its telemetry writer.
+fn driver_on(
+    bus: Bus,
+    can: &CanConfig,
+    joints: &[JointSetup],
+    lockstep: bool,
+    duration: Option<f64>,
+    clock: &ManualClock,
+) -> (
+    Driver<Bus, Cia402Drive, 2, ManualClock>,
+    std::thread::JoinHandle<io::Result<Summary>>,
+) {
+    let (tx, writer) = telemetry();
+    let settings = DriverSettings::new(can, 1e-3, lockstep, duration).unwrap();
+    let drives = Cia402Drive::for_joints::<2>(joints).unwrap();
+    let d = Driver::with_clock(bus, drives, regulator(), settings, tx, clock.clone()).unwrap();
+    (d, writer)
+}
+
 /// Cycles every 1 ms of the manual clock until done (at most `max` cycles).
 fn run_cycles<T: Transport>(
     d: &mut Driver<T, Cia402Drive, 2, ManualClock>,
@@ -127,11 +147,8 @@ fn a_position_with_non_finite_torque_stops_as_bad_feedback() {
         counts: 1000,
         ..Default::default()
     };
-    let (tx, _writer) = telemetry();
-    let settings = DriverSettings::new(&can, 1e-3, true, Some(1.0)).unwrap();
     let clock = ManualClock::new(0);
-    let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
-    let mut d = Driver::with_clock(bus, drives, regulator(), settings, tx, clock.clone()).unwrap();
+    let (mut d, _writer) = driver_on(bus, &can, &joints, true, Some(1.0), &clock);
     let outcome = run_cycles(&mut d, &clock, 50);
     assert_eq!(outcome, Some(Outcome::BadFeedback { joint: 0 }));
     assert_eq!(d.samples(), 0, "no sample was regulated");
@@ -149,11 +166,8 @@ fn a_non_finite_position_stops_with_zero_torque() {
         sent: sent.clone(),
         ..Default::default()
     };
-    let (tx, writer) = telemetry();
-    let settings = DriverSettings::new(&can, 1e-3, true, Some(1.0)).unwrap();
     let clock = ManualClock::new(0);
-    let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
-    let mut d = Driver::with_clock(bus, drives, regulator(), settings, tx, clock.clone()).unwrap();
+    let (mut d, writer) = driver_on(bus, &can, &joints, true, Some(1.0), &clock);
     let outcome = run_cycles(&mut d, &clock, 50);
     assert_eq!(outcome, Some(Outcome::BadFeedback { joint: 1 }));
     assert_eq!(d.samples(), 0, "no sample was regulated");
@@ -228,11 +242,8 @@ fn a_running_cycle_reads_the_clock_once() {
         counts: 1000,
         ..Default::default()
     };
-    let (tx, writer) = telemetry();
-    let settings = DriverSettings::new(&can, 1e-3, true, Some(0.02)).unwrap();
     let clock = ManualClock::new(0);
-    let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
-    let mut d = Driver::with_clock(bus, drives, regulator(), settings, tx, clock.clone()).unwrap();
+    let (mut d, writer) = driver_on(bus, &can, &joints, true, Some(0.02), &clock);
     let mut i = 0;
     while d.samples() < 5 {
         clock.set(i * 1_000_000);
@@ -267,12 +278,8 @@ fn bus_off_restarts_the_controller_at_most_once_a_second() {
             restarts: restarts.clone(),
             ..Default::default()
         };
-        let (tx, writer) = telemetry();
-        let settings = DriverSettings::new(&can, 1e-3, true, Some(2.5)).unwrap();
         let clock = ManualClock::new(0);
-        let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
-        let mut d =
-            Driver::with_clock(bus, drives, regulator(), settings, tx, clock.clone()).unwrap();
+        let (mut d, writer) = driver_on(bus, &can, &joints, true, Some(2.5), &clock);
         // a bus-off report every 100 ms over 2.5 s of running
         let mut outcome = None;
         for i in 0..3000u64 {
@@ -312,11 +319,8 @@ fn a_socket_failure_ends_the_loop_with_the_error() {
         fail_recv_after: Some(10),
         ..Default::default()
     };
-    let (tx, writer) = telemetry();
-    let settings = DriverSettings::new(&can, 1e-3, true, None).unwrap();
     let clock = ManualClock::new(0);
-    let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
-    let mut d = Driver::with_clock(bus, drives, regulator(), settings, tx, clock.clone()).unwrap();
+    let (mut d, writer) = driver_on(bus, &can, &joints, true, None, &clock);
     let outcome = run_cycles(&mut d, &clock, 100).unwrap();
     let Outcome::Io(e) = outcome else {
         panic!("{outcome:?}")
@@ -360,12 +364,9 @@ fn run_paces_on_the_drivers_clock() {
         counts: 1000,
         ..Default::default()
     };
-    let (tx, writer) = telemetry();
-    let settings = DriverSettings::new(&can, 1e-3, false, Some(0.1)).unwrap();
     // a manual clock: sleeps jump to their deadline, so this takes no wall time
     let clock = ManualClock::new(5_000);
-    let drives = Cia402Drive::for_joints::<2>(&joints).unwrap();
-    let mut d = Driver::with_clock(bus, drives, regulator(), settings, tx, clock).unwrap();
+    let (mut d, writer) = driver_on(bus, &can, &joints, false, Some(0.1), &clock);
     let stop = std::sync::atomic::AtomicBool::new(false);
     assert_eq!(run(&mut d, &stop), Outcome::Completed);
     assert_eq!(d.samples(), 101);
