@@ -15,8 +15,8 @@ use ofpid_can::virtual_drive::VirtualDrive;
 use ofpid_can::{sim, CanConfig, Cia402Drive, JointSetup};
 use ofpid_core::{Regulator, RegulatorConfig};
 use ofpid_plant::{
-    ActuatorConfig, ClosedLoop, RobotSim, Sensor, SensorConfig, SimError, SimResult, SimSettings,
-    TwoLinkArm,
+    ActuatorConfig, ClosedLoop, Metrics, RobotSim, Sensor, SensorConfig, SimError, SimResult,
+    SimSettings, TwoLinkArm,
 };
 
 use crate::config::{Config, Setting};
@@ -190,21 +190,12 @@ impl Setup {
         noise: f64,
         duration: Option<f64>,
     ) -> Result<SimResult<JOINTS>, SimError> {
-        let settings = SimSettings {
-            duration: duration.unwrap_or(self.config.simulation.duration),
-            ..self.config.simulation
-        };
-        let sensor = SensorConfig {
-            noise,
-            ..self.sensor
-        };
-        ofpid_plant::simulate(
-            &self.config.controller,
-            self.arm,
-            &sensor,
-            &self.actuator,
-            &settings,
-        )
+        // the same closed loop as `closed_loop`, run and kept whole
+        let trace = self
+            .closed_loop(noise)?
+            .run(self.samples(duration) as usize)?;
+        let metrics = Metrics::of(&trace);
+        Ok(SimResult { trace, metrics })
     }
 
     /// The drives, or an error saying that `what` needs them.
