@@ -19,7 +19,7 @@ use ofpid_plant::{
     SimSettings, TwoLinkArm,
 };
 
-use crate::config::{Config, Setting};
+use crate::config::Config;
 use crate::error::SetupError;
 
 /// Joints of the configured robot (the paper's two-link arm).
@@ -94,12 +94,6 @@ impl Setup {
     /// Reads, parses and resolves a configuration file; errors name the file.
     pub fn load(path: &Path) -> Result<Self, SetupError> {
         Self::new(Config::load(path)?).map_err(|e| e.in_file(path))
-    }
-
-    /// [`Setup::load`] with `--set` settings applied after the file.
-    pub fn load_with(path: &Path, settings: &[Setting]) -> Result<Self, SetupError> {
-        let config = Config::load_over(&crate::Preset::Paper.config(), path, settings)?;
-        Self::new(config).map_err(|e| e.in_file(path))
     }
 
     /// Parses and resolves TOML text.
