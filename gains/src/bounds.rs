@@ -22,12 +22,13 @@
 use crate::conditions::{self, Conditions, Gravity, GravityModel, RobotBounds};
 use crate::design::{self, Design, DesignError, Wishes};
 use crate::grid::{for_each_index, GravityEval, GridSpec};
+use crate::refine::{self, Refine};
 use crate::sampling::{Basis, Evidence, Sampling};
 use nalgebra::DMatrix;
 use ofpid_core::RegulatorConfig;
 use ofpid_plant::{
     simulate, ActuatorConfig, ArmParams, Matrix, Plant, SensorConfig, SimResult, SimSettings,
-    TwoLinkArm, Vector,
+    TrigDegrees, TwoLinkArm, Vector,
 };
 
 /// A plant seen as the gravity model of (23)/(24).
@@ -49,15 +50,16 @@ impl<P: Plant<N>, const N: usize> GravityModel<N> for PlantGravity<'_, P> {
 pub struct SampledBounds<const N: usize> {
     /// The bounds with margins, for the conditions (their `evidence` follows `basis`).
     pub bounds: RobotBounds<N>,
-    /// A grid (certified with the margins) or random states (an estimate, no margin).
+    /// A grid (a proof: the margins bound the change between grid points) or random states
+    /// refined locally (an estimate, no margin).
     pub basis: Basis,
-    /// Smallest eigenvalue of `M(q)` seen (kg m^2).
+    /// Smallest eigenvalue of `M(q)` seen (kg m^2): on the grid, or the refined sample.
     pub mass_min_sampled: f64,
     /// Largest eigenvalue of `M(q)` seen (kg m^2).
     pub mass_max_sampled: f64,
-    /// Margin added to the largest sampled eigenvalue (kg m^2); 0 for an estimate.
+    /// Margin added to the largest eigenvalue seen (kg m^2); 0 for an estimate.
     pub mass_margin: f64,
-    /// Margin subtracted from the smallest sampled eigenvalue (kg m^2); 0 for an estimate.
+    /// Margin subtracted from the smallest eigenvalue seen (kg m^2); 0 for an estimate.
     pub mass_margin_min: f64,
     /// Largest `|C(q, x)|/|x|` seen (kg m^2).
     pub coriolis_sampled: f64,
@@ -71,7 +73,46 @@ pub struct SampledBounds<const N: usize> {
     pub mass_max_at: Vector<N>,
     /// The state of the largest `|C(q, x)|/|x|` (rad).
     pub coriolis_at: Vector<N>,
+    /// The gravity gradient `max_q |dG/dq(q)|_2` (N m/rad), on the same basis as the bounds.
+    pub gravity_gradient: GravityGradient<N>,
 }
+
+/// `max_q |dG/dq(q)|_2` (N m/rad): how fast the gravity torque changes with the joint angles,
+/// the spectral norm of the Hessian of `U`. A bound on a grid (with a proven margin), or the
+/// refined worst of random states (an estimate), as [`GravityGradient::basis`] says.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GravityGradient<const N: usize> {
+    /// The bound (grid: largest grid value plus the margin) or the estimate (N m/rad).
+    pub bound: f64,
+    /// The largest `|dG/dq|_2` seen (N m/rad): on the grid, or refined from the samples.
+    pub sampled: f64,
+    /// Margin added for the states between grid points (N m/rad); 0 for an estimate.
+    pub margin: f64,
+    /// Where the largest value seen is (rad).
+    pub at: Vector<N>,
+    /// A grid over the torus or random states.
+    pub basis: Basis,
+}
+
+/// `dG/dq(q)` (N m/rad) by central differences of `G` with step `GRADIENT_STEP`, made
+/// symmetric (it is the Hessian of `U`). With `U` of degree `p_k` in `q_k` the truncation error
+/// of entry `(j, k)` is at most `h^2/6 p_k^3 p_j (max U - min U)/2` (Taylor and Bernstein).
+pub fn gravity_jacobian<P: Plant<N>, const N: usize>(plant: &P, q: &Vector<N>) -> Matrix<N> {
+    let h = GRADIENT_STEP;
+    let mut j = Matrix::<N>::zeros();
+    for k in 0..N {
+        let mut qp = *q;
+        let mut qm = *q;
+        qp[k] += h;
+        qm[k] -= h;
+        let col = (plant.gravity(&qp) - plant.gravity(&qm)) / (2.0 * h);
+        j.set_column(k, &col);
+    }
+    (j + j.transpose()) * 0.5
+}
+
+/// Step of the central differences of [`gravity_jacobian`] (rad).
+pub const GRADIENT_STEP: f64 = 1e-4;
 
 fn eig_sym<const N: usize>(m: &Matrix<N>) -> (f64, f64) {
     if N == 2 {
@@ -92,7 +133,17 @@ fn spectral_norm<const N: usize>(m: &Matrix<N>) -> f64 {
     eig_sym(&mtm).1.max(0.0).sqrt()
 }
 
+/// `|S|_2` of a symmetric matrix: the largest eigenvalue in absolute value.
+fn sym_norm<const N: usize>(m: &Matrix<N>) -> f64 {
+    let (lo, hi) = eig_sym(m);
+    lo.abs().max(hi.abs())
+}
+
 /// Directions for the sphere search of `C_M` (N = 2 only), unit vectors; empty otherwise.
+/// 180 directions 1 degree apart over a half circle: with their opposites (the same norm)
+/// they are the vertices of a regular 360-gon, whose inscribed circle has radius
+/// `cos(pi/360)`. `x -> |C(q, x)|_2` is convex and even, so its largest value on the unit
+/// circle is at most the largest at the vertices over `cos(pi/360)` ([`DIRECTION_FACTOR`]).
 fn directions<const N: usize>() -> Vec<Vector<N>> {
     let mut out = Vec::new();
     if N == 2 {
@@ -107,26 +158,26 @@ fn directions<const N: usize>() -> Vec<Vector<N>> {
     out
 }
 
-/// The figures of `M` and `C` at one state.
+/// `1 / cos(pi/360)`: from the largest `|C(q, x)|` over the 180 directions to a bound over
+/// the whole unit circle (see [`directions`]).
+pub const DIRECTION_FACTOR: f64 = 1.000_038_08; // 1/cos(pi/360) = 1.0000380784, rounded up
+
+/// The figures of `M`, `C` and `dG/dq` at one state.
 #[derive(Debug, Clone, Copy)]
 struct StateFigures<const N: usize> {
     lmin: f64,
     lmax: f64,
     cm: f64,
     diag: Vector<N>,
+    grad: f64,
+    potential: f64,
 }
 
-/// `lambda_m(M(q))`, `lambda_M(M(q))`, `sup_|x|=1 |C(q, x)|` and `M_ii(q)`. For two joints
-/// the sup is searched over 180 directions (plus 2 %); otherwise it is bounded by
-/// `sqrt(sum_k |C(q, e_k)|^2)` (Cauchy-Schwarz, rigorous; exact for one joint).
-fn state_figures<P: Plant<N>, const N: usize>(
-    plant: &P,
-    q: &Vector<N>,
-    dirs: &[Vector<N>],
-) -> StateFigures<N> {
-    let m = plant.mass_matrix(q);
-    let (lmin, lmax) = eig_sym(&m);
-    let cm = if dirs.is_empty() {
+/// `sup_|x|=1 |C(q, x)|` bounded from above: for two joints by the 180 directions times
+/// [`DIRECTION_FACTOR`], otherwise by `sqrt(sum_k |C(q, e_k)|^2)` (Cauchy-Schwarz; exact for
+/// one joint).
+fn coriolis_at<P: Plant<N>, const N: usize>(plant: &P, q: &Vector<N>, dirs: &[Vector<N>]) -> f64 {
+    if dirs.is_empty() {
         let mut acc = 0.0;
         for k in 0..N {
             let mut e = Vector::<N>::zeros();
@@ -139,90 +190,119 @@ fn state_figures<P: Plant<N>, const N: usize>(
         dirs.iter()
             .map(|x| spectral_norm(&plant.coriolis_matrix(q, x)))
             .fold(0.0, f64::max)
-            * 1.02
-    };
-    StateFigures {
-        lmin,
-        lmax,
-        cm,
-        diag: Vector::<N>::from_fn(|j, _| m[(j, j)]),
+            * DIRECTION_FACTOR
     }
 }
 
-/// Bounds of `M(q)` and `C(q, x)` over the torus: on a grid of `sampling.points` per joint
-/// (cost `points^N`) with margins when that is within `sampling.grid_limit`, else the worst
-/// of `sampling.samples` random states (an estimate, labelled in [`SampledBounds::basis`] and
-/// in the bounds' evidence). A plain `usize` is a number of grid points ([`Sampling::new`]).
+/// `lambda_m(M(q))`, `lambda_M(M(q))`, the bound of `sup_|x|=1 |C(q, x)|` ([`coriolis_at`]),
+/// `M_ii(q)`, `|dG/dq(q)|_2` and `U(q)`.
+fn state_figures<P: Plant<N>, const N: usize>(
+    plant: &P,
+    q: &Vector<N>,
+    dirs: &[Vector<N>],
+) -> StateFigures<N> {
+    let m = plant.mass_matrix(q);
+    let (lmin, lmax) = eig_sym(&m);
+    StateFigures {
+        lmin,
+        lmax,
+        cm: coriolis_at(plant, q, dirs),
+        diag: Vector::<N>::from_fn(|j, _| m[(j, j)]),
+        grad: sym_norm(&gravity_jacobian(plant, q)),
+        potential: plant.potential_energy(q),
+    }
+}
+
+/// Bounds of `M(q)`, `C(q, x)` and `dG/dq` over the torus: on a grid of `sampling.points`
+/// per joint (cost `points^N`) with proven margins when that is within `sampling.grid_limit`
+/// and the plant states its trigonometric degrees ([`Plant::trig_degrees`]), else the worst
+/// of `sampling.samples` random states, each refined locally ([`crate::refine`]): an
+/// estimate, labelled in [`SampledBounds::basis`] and in the bounds' evidence. A plain
+/// `usize` is a number of grid points ([`Sampling::new`]).
+///
+/// The grid margin (the proof): every entry of `M`, of `C(., x)` and of `dG/dq` is a
+/// trigonometric polynomial of degree at most `d_k` in `q_k`. For a unit `u`,
+/// `f(q) = u^T M(q) u` lies in `[lambda_m, lambda_M]`, so by Bernstein's inequality (twice)
+/// `|d^2 f/dq_k^2| <= d_k^2 (lambda_M - lambda_m)/2`. Multilinear interpolation on a grid cell
+/// of step `h` is a convex combination of the corner values and misses `f` by at most
+/// `sum_k h^2/8 max |d^2 f/dq_k^2|`, so `lambda_M <= max over the grid + a W` with
+/// `a = sum_k d_k^2 h^2/16` and `W = lambda_M - lambda_m`; the same below for `lambda_m`, and
+/// `W <= W_grid/(1 - 2a)`. For `C`: `f = y^T C(q, x) z` with unit `x, y, z` is bounded by
+/// `C_M`, so `C_M <= C_grid/(1 - 2a)`; for `dG/dq` (degrees of `U`) likewise, from the grid of
+/// central differences plus their truncation error.
 pub fn sampled_bounds<P: Plant<N> + Sync, const N: usize>(
     plant: &P,
     sampling: impl Into<Sampling>,
 ) -> SampledBounds<N> {
     let sampling = sampling.into();
-    match sampling.basis::<N>() {
-        Basis::Grid { points } => grid_bounds(plant, points),
-        Basis::Sampled { samples, seed } => random_bounds(plant, samples, seed),
+    if let Basis::Grid { points } = sampling.basis::<N>() {
+        if let Some(b) = plant
+            .trig_degrees()
+            .and_then(|d| grid_bounds(plant, points, &d))
+        {
+            return b;
+        }
     }
+    random_bounds(plant, sampling.samples.max(1), sampling.seed)
 }
 
-fn grid_bounds<P: Plant<N>, const N: usize>(plant: &P, points: usize) -> SampledBounds<N> {
+/// `sum_k d_k^2 h^2 / 16` for grid step `h` (see [`sampled_bounds`]).
+fn interpolation_factor<const N: usize>(degrees: &[u32; N], h: f64) -> f64 {
+    degrees
+        .iter()
+        .map(|&d| (d as f64).powi(2) * h * h / 16.0)
+        .sum()
+}
+
+/// The grid bounds with their proven margins, or `None` if the grid is too coarse for them to
+/// be of use (`2a >= 1/2`: the margin would be half the spread or more).
+fn grid_bounds<P: Plant<N>, const N: usize>(
+    plant: &P,
+    points: usize,
+    degrees: &TrigDegrees<N>,
+) -> Option<SampledBounds<N>> {
     let step = 2.0 * std::f64::consts::PI / points as f64;
-    let total = points.pow(N as u32);
-    let mut lmin = vec![0.0; total];
-    let mut lmax = vec![0.0; total];
-    let mut cm = vec![0.0; total];
-    let mut inertia = Vector::<N>::zeros();
+    let a_m = interpolation_factor(&degrees.mass, step);
+    let a_u = interpolation_factor(&degrees.potential, step);
+    if !(2.0 * a_m < 0.5 && 2.0 * a_u < 0.5) {
+        return None;
+    }
     let dirs = directions::<N>();
-    let mut lin = 0usize;
+    let mut inertia = Vector::<N>::zeros();
+    let mut best = [(f64::INFINITY, Vector::<N>::zeros()); 1]; // lambda_m
+    let mut most = [(f64::NEG_INFINITY, Vector::<N>::zeros()); 3]; // lambda_M, C, dG/dq
+    let (mut umin, mut umax) = (f64::INFINITY, f64::NEG_INFINITY);
     for_each_index::<N>(points, |idx| {
         let q = Vector::<N>::from_fn(|j, _| idx[j] as f64 * step);
         let f = state_figures(plant, &q, &dirs);
-        lmin[lin] = f.lmin;
-        lmax[lin] = f.lmax;
-        cm[lin] = f.cm;
-        inertia = inertia.sup(&f.diag);
-        lin += 1;
-    });
-    let argbest = |v: &[f64], better: fn(f64, f64) -> bool| {
-        let mut k = 0;
-        for (i, &x) in v.iter().enumerate() {
-            if better(x, v[k]) {
-                k = i;
+        if f.lmin < best[0].0 {
+            best[0] = (f.lmin, q);
+        }
+        for (slot, v) in most.iter_mut().zip([f.lmax, f.cm, f.grad]) {
+            if v > slot.0 {
+                *slot = (v, q);
             }
         }
-        Vector::<N>::from_fn(|j, _| ((k / points.pow(j as u32)) % points) as f64 * step)
-    };
-    let at = [
-        argbest(&lmin, |a, b| a < b),
-        argbest(&lmax, |a, b| a > b),
-        argbest(&cm, |a, b| a > b),
-    ];
-    // Largest change between neighbours along any axis (periodic), per quantity.
-    let mut jump = [0.0f64; 3];
-    let mut stride = 1usize;
-    for _axis in 0..N {
-        for i in 0..total {
-            let k = (i / stride) % points;
-            let nb = if k + 1 < points {
-                i + stride
-            } else {
-                i + stride - points * stride
-            };
-            jump[0] = jump[0].max((lmin[i] - lmin[nb]).abs());
-            jump[1] = jump[1].max((lmax[i] - lmax[nb]).abs());
-            jump[2] = jump[2].max((cm[i] - cm[nb]).abs());
-        }
-        stride *= points;
-    }
-    let reach = 1.5 * (N as f64).sqrt() / 2.0;
-    let mass_margin_min = reach * jump[0];
-    let mass_margin = reach * jump[1];
-    let coriolis_margin = reach * jump[2];
-    let mass_min_sampled = lmin.iter().cloned().fold(f64::INFINITY, f64::min);
-    let mass_max_sampled = lmax.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-    let coriolis_sampled = cm.iter().cloned().fold(0.0, f64::max);
-    SampledBounds {
+        umin = umin.min(f.potential);
+        umax = umax.max(f.potential);
+        inertia = inertia.sup(&f.diag);
+    });
+    let (mass_min_sampled, mass_max_sampled) = (best[0].0, most[0].0);
+    let spread = (mass_max_sampled - mass_min_sampled).max(0.0);
+    let mass_margin = a_m * spread / (1.0 - 2.0 * a_m);
+    let coriolis_sampled = most[1].0;
+    let coriolis_margin = coriolis_sampled * 2.0 * a_m / (1.0 - 2.0 * a_m);
+    // U: its spread bounds the truncation error of the central differences
+    let u_spread = (umax - umin).max(0.0) / (1.0 - 2.0 * a_u);
+    let h = GRADIENT_STEP;
+    let pmax = degrees.potential.iter().copied().max().unwrap_or(0) as f64;
+    let truncation = N as f64 * h * h / 6.0 * pmax.powi(4) * u_spread / 2.0;
+    let grad_sampled = most[2].0;
+    let grad_vertex = grad_sampled + truncation;
+    let grad_bound = grad_vertex / (1.0 - 2.0 * a_u);
+    Some(SampledBounds {
         bounds: RobotBounds {
-            mass_min: (mass_min_sampled - mass_margin_min).max(mass_min_sampled * 0.5),
+            mass_min: mass_min_sampled - mass_margin,
             mass_max: mass_max_sampled + mass_margin,
             coriolis: coriolis_sampled + coriolis_margin,
             viscous: plant.viscous_friction(),
@@ -232,18 +312,32 @@ fn grid_bounds<P: Plant<N>, const N: usize>(plant: &P, points: usize) -> Sampled
         mass_min_sampled,
         mass_max_sampled,
         mass_margin,
-        mass_margin_min,
+        mass_margin_min: mass_margin,
         coriolis_sampled,
         coriolis_margin,
         joint_inertia: inertia,
-        mass_min_at: at[0],
-        mass_max_at: at[1],
-        coriolis_at: at[2],
-    }
+        mass_min_at: best[0].1,
+        mass_max_at: most[0].1,
+        coriolis_at: most[1].1,
+        gravity_gradient: GravityGradient {
+            bound: grad_bound,
+            sampled: grad_sampled,
+            margin: grad_bound - grad_sampled,
+            at: most[2].1,
+            basis: Basis::Grid { points },
+        },
+    })
+}
+
+/// `x` wrapped into `[-pi, pi)` per joint (the plants are `2 pi`-periodic).
+fn wrap<const N: usize>(x: &Vector<N>) -> Vector<N> {
+    let tau = 2.0 * std::f64::consts::PI;
+    x.map(|v| v - tau * ((v + std::f64::consts::PI) / tau).floor())
 }
 
 /// The worst of `samples` states uniform on `[-pi, pi)^N` (evaluated on all cores; the
-/// states are drawn first, so the result does not depend on the scheduling).
+/// states are drawn first, so the result does not depend on the scheduling), each extreme
+/// then refined by a pattern search from the worst few samples ([`crate::refine`]).
 fn random_bounds<P: Plant<N> + Sync, const N: usize>(
     plant: &P,
     samples: usize,
@@ -259,39 +353,66 @@ fn random_bounds<P: Plant<N> + Sync, const N: usize>(
         .par_iter()
         .map(|q| state_figures(plant, q, &dirs))
         .collect();
-    let (mut kmin, mut kmax, mut kc) = (0, 0, 0);
     let mut inertia = Vector::<N>::zeros();
-    for (k, f) in figs.iter().enumerate() {
-        if f.lmin < figs[kmin].lmin {
-            kmin = k;
-        }
-        if f.lmax > figs[kmax].lmax {
-            kmax = k;
-        }
-        if f.cm > figs[kc].cm {
-            kc = k;
-        }
+    for f in &figs {
         inertia = inertia.sup(&f.diag);
     }
+    let starts = |g: fn(&StateFigures<N>) -> f64| -> Vec<(f64, Vector<N>)> {
+        figs.iter().zip(&states).map(|(f, q)| (g(f), *q)).collect()
+    };
+    let r = Refine::TORUS;
+    let one = Vector::<N>::repeat(1.0);
+    let lmin = refine::minimise(
+        &|q: &Vector<N>| eig_sym(&plant.mass_matrix(q)).0,
+        &starts(|f| f.lmin),
+        &one,
+        &r,
+    );
+    let lmax = refine::maximise(
+        &|q: &Vector<N>| eig_sym(&plant.mass_matrix(q)).1,
+        &starts(|f| f.lmax),
+        &one,
+        &r,
+    );
+    let cm = refine::maximise(
+        &|q: &Vector<N>| coriolis_at(plant, q, &dirs),
+        &starts(|f| f.cm),
+        &one,
+        &r,
+    );
+    let grad = refine::maximise(
+        &|q: &Vector<N>| sym_norm(&gravity_jacobian(plant, q)),
+        &starts(|f| f.grad),
+        &one,
+        &r,
+    );
+    let basis = Basis::Sampled { samples, seed };
     SampledBounds {
         bounds: RobotBounds {
-            mass_min: figs[kmin].lmin,
-            mass_max: figs[kmax].lmax,
-            coriolis: figs[kc].cm,
+            mass_min: lmin.value,
+            mass_max: lmax.value,
+            coriolis: cm.value,
             viscous: plant.viscous_friction(),
             evidence: Evidence::Estimate,
         },
-        basis: Basis::Sampled { samples, seed },
-        mass_min_sampled: figs[kmin].lmin,
-        mass_max_sampled: figs[kmax].lmax,
+        basis,
+        mass_min_sampled: lmin.value,
+        mass_max_sampled: lmax.value,
         mass_margin: 0.0,
         mass_margin_min: 0.0,
-        coriolis_sampled: figs[kc].cm,
+        coriolis_sampled: cm.value,
         coriolis_margin: 0.0,
         joint_inertia: inertia,
-        mass_min_at: states[kmin],
-        mass_max_at: states[kmax],
-        coriolis_at: states[kc],
+        mass_min_at: wrap(&lmin.at),
+        mass_max_at: wrap(&lmax.at),
+        coriolis_at: wrap(&cm.at),
+        gravity_gradient: GravityGradient {
+            bound: grad.value,
+            sampled: grad.value,
+            margin: 0.0,
+            at: wrap(&grad.at),
+            basis,
+        },
     }
 }
 
@@ -538,5 +659,143 @@ mod tests {
         let c = conditions::check(&d.config, &b.bounds, Gravity::Model(&g, fine)).unwrap();
         assert!(c.certified(), "{c:?}");
         assert!(d.config.lambda < b.bounds.viscous.min() / c.c0);
+    }
+}
+
+#[cfg(test)]
+mod proof_tests {
+    use super::*;
+    use ofpid_plant::{ChainSpec, UrdfChain, UrdfPlant};
+
+    fn urdf<const N: usize>(path: &str) -> UrdfPlant<N> {
+        let p = format!("{}/../{path}", env!("CARGO_MANIFEST_DIR"));
+        UrdfPlant::<N>::new(&UrdfChain::from_file(&p, &ChainSpec::default()).unwrap()).unwrap()
+    }
+
+    /// Largest harmonic above `degree` of `f` along `q_k` (16 points), relative to `f`'s size
+    /// or `floor`, whichever is larger.
+    fn excess_harmonic(f: &dyn Fn(f64) -> f64, degree: u32, floor: f64) -> f64 {
+        let n = 16;
+        let v: Vec<f64> = (0..n)
+            .map(|i| f(2.0 * std::f64::consts::PI * i as f64 / n as f64))
+            .collect();
+        let size = v.iter().fold(floor, |m, x| m.max(x.abs()));
+        let mut worst = 0.0f64;
+        for m in (degree + 1)..=(n as u32 / 2) {
+            let (mut c, mut s) = (0.0, 0.0);
+            for (i, x) in v.iter().enumerate() {
+                let t = 2.0 * std::f64::consts::PI * (m as f64) * i as f64 / n as f64;
+                c += x * t.cos();
+                s += x * t.sin();
+            }
+            worst = worst.max((c * c + s * s).sqrt() / n as f64 / size);
+        }
+        worst
+    }
+
+    /// The degrees the grid margins rest on ([`TrigDegrees`]): along each joint, `M`, `C` and
+    /// `U` of the UR5, the six-joint chain and the arm have no harmonic above them.
+    fn check_degrees<P: Plant<N>, const N: usize>(p: &P) {
+        let d = p.trig_degrees().unwrap();
+        let mut rng = crate::sampling::rng(4, 4);
+        for _ in 0..3 {
+            let q0 = crate::sampling::torus_state::<N>(&mut rng);
+            for k in 0..N {
+                let at = |t: f64| {
+                    let mut q = q0;
+                    q[k] = t;
+                    q
+                };
+                let u = |t: f64| p.potential_energy(&at(t));
+                assert!(
+                    excess_harmonic(&u, d.potential[k], 1e-9) < 1e-9,
+                    "U, joint {k}"
+                );
+                // entries that vanish are compared with the size of the whole matrix
+                let msize = p.mass_matrix(&q0).norm();
+                let csize = p.coriolis_matrix(&q0, &Vector::<N>::repeat(1.0)).norm() + msize;
+                for i in 0..N {
+                    for j in 0..N {
+                        let m = |t: f64| p.mass_matrix(&at(t))[(i, j)];
+                        assert!(
+                            excess_harmonic(&m, d.mass[k], msize) < 1e-9,
+                            "M{i}{j}, joint {k}"
+                        );
+                        let mut e = Vector::<N>::zeros();
+                        e[j] = 1.0;
+                        let c = |t: f64| p.coriolis_matrix(&at(t), &e)[(i, (j + 1) % N)];
+                        let x = excess_harmonic(&c, d.mass[k], csize);
+                        assert!(x < 1e-9, "C{i}{}, joint {k}: {x} {}", (j + 1) % N, N);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_trigonometric_degrees_hold() {
+        check_degrees(&TwoLinkArm::paper());
+        check_degrees(&urdf::<6>("examples/ur5.urdf"));
+        check_degrees(&urdf::<6>("plant-model/data/six.urdf"));
+        check_degrees(&urdf::<4>("plant-model/data/spatial4.urdf"));
+    }
+
+    /// A coarse grid, where the margins matter: no state of a dense random search lies outside
+    /// the certified bounds, and the margins are not needlessly wide.
+    fn dense_inside<P: Plant<N> + Sync, const N: usize>(p: &P, points: usize, tight: f64) {
+        let b = sampled_bounds(p, points);
+        assert_eq!(b.basis, Basis::Grid { points }, "{points}");
+        let dirs = directions::<N>();
+        let mut rng = crate::sampling::rng(8, 8);
+        let (mut lo, mut hi, mut cm, mut gg) = (f64::INFINITY, 0.0f64, 0.0f64, 0.0f64);
+        for _ in 0..20_000 {
+            let q = crate::sampling::torus_state::<N>(&mut rng);
+            let f = state_figures(p, &q, &dirs);
+            lo = lo.min(f.lmin);
+            hi = hi.max(f.lmax);
+            cm = cm.max(f.cm);
+            gg = gg.max(f.grad);
+        }
+        let bb = &b.bounds;
+        assert!(bb.mass_min <= lo && hi <= bb.mass_max, "{b:?}: {lo} {hi}");
+        assert!(cm <= bb.coriolis, "{b:?}: {cm}");
+        assert!(gg <= b.gravity_gradient.bound, "{b:?}: {gg}");
+        let spread = hi - lo;
+        assert!(bb.mass_max - hi < tight * spread, "{b:?}: {hi}");
+        assert!(lo - bb.mass_min < tight * spread, "{b:?}: {lo}");
+        assert!(b.gravity_gradient.bound < (1.0 + tight) * gg, "{b:?}: {gg}");
+    }
+
+    #[test]
+    fn grid_margins_are_proven_bounds() {
+        dense_inside(&TwoLinkArm::paper(), 12, 0.1);
+        dense_inside(&TwoLinkArm::paper(), 181, 1e-3);
+        dense_inside(&urdf::<2>("plant-model/data/arm2.urdf"), 24, 0.1);
+        dense_inside(&urdf::<4>("plant-model/data/spatial4.urdf"), 14, 0.6);
+    }
+
+    /// The arm: `dG/dq = [[t4 c1 + t5 c12, t5 c12], [t5 c12, t5 c12]]`; the grid bound
+    /// encloses its largest norm, found on a fine scan, by less than 0.1 %.
+    #[test]
+    fn arm_gravity_gradient_against_the_closed_form() {
+        let arm = TwoLinkArm::paper();
+        let p = arm.params();
+        let mut best = 0.0f64;
+        let n = 720;
+        for i in 0..n {
+            for j in 0..n {
+                let (q1, q2) = (
+                    i as f64 * 2.0 * std::f64::consts::PI / n as f64,
+                    j as f64 * 2.0 * std::f64::consts::PI / n as f64,
+                );
+                let c12 = p.theta5 * (q1 + q2).cos();
+                let m = Matrix::<2>::new(p.theta4 * q1.cos() + c12, c12, c12, c12);
+                best = best.max(sym_norm(&m));
+            }
+        }
+        let b = sampled_bounds(&arm, 181).gravity_gradient;
+        assert!(b.basis.is_certificate());
+        assert!(b.bound >= best && b.bound < best * 1.001, "{b:?} vs {best}");
+        assert!(b.margin > 0.0);
     }
 }

@@ -13,6 +13,7 @@
 
 use crate::conditions::{min_of, GravityModel};
 use crate::lemma::lemma1;
+use crate::refine::{self, Refine, Worst};
 use crate::sampling::{self, Basis, Sampling};
 use ofpid_core::{Saturation, Vector};
 use rand::Rng;
@@ -434,30 +435,93 @@ pub fn gravity_conditions_with<const N: usize>(
         radius,
         basis: eval.basis(),
     };
-    for_each_dq(eval, sat, &radius, |dq| {
-        let Some(p) = point_terms(model, sat, setpoint, &stats, dq) else {
-            return;
-        };
+    let sampled = matches!(eval, GravityEval::Sampled { .. });
+    let k = if sampled { REFINE_DQ.starts } else { 1 };
+    let mut worst = [Worst::<N>::new(k), Worst::<N>::new(k), Worst::<N>::new(k)];
+    // and the worst per scale of |dq| (bands of a factor 2 from delta/100), so that a narrow
+    // failure far from 0 is searched even when the worst samples all lie near 0
+    let lo = sat.delta() * 1e-2;
+    let band = |dq: &Vector<N>| -> usize {
+        let m = dq.amax().max(lo);
+        ((m / lo).log2().floor() as usize).min(DQ_BANDS - 1)
+    };
+    let mut banded = vec![[Worst::<N>::new(1), Worst::<N>::new(1), Worst::<N>::new(1)]; DQ_BANDS];
+    let ratios = |dq: &Vector<N>| -> Option<[f64; 3]> {
+        let p = point_terms(model, sat, setpoint, &stats, dq)?;
         let quad: f64 = (0..N).map(|j| kp[j] * dq[j] * dq[j]).sum();
         let lin: f64 = (0..N).map(|j| kp[j] * p.sdq[j]).sum();
-        let r23 = (p.h0 + 0.25 * quad) / p.s2;
-        let r23h = (p.h0 + 0.5 * quad) / p.s2;
-        let r24 = (p.sg + lin) / p.s2;
-        if r23 < out.r23 {
-            out.r23 = r23;
+        Some([
+            (p.h0 + 0.25 * quad) / p.s2,
+            (p.h0 + 0.5 * quad) / p.s2,
+            (p.sg + lin) / p.s2,
+        ])
+    };
+    for_each_dq(eval, sat, &radius, |dq| {
+        let Some(r) = ratios(dq) else {
+            return;
+        };
+        if r[0] < out.r23 {
+            out.r23 = r[0];
             out.at23 = *dq;
         }
-        if r23h < out.r23_half {
-            out.r23_half = r23h;
+        if r[1] < out.r23_half {
+            out.r23_half = r[1];
             out.at23_half = *dq;
         }
-        if r24 < out.r24 {
-            out.r24 = r24;
+        if r[2] < out.r24 {
+            out.r24 = r[2];
             out.at24 = *dq;
         }
+        if sampled {
+            for (w, v) in worst.iter_mut().zip(r) {
+                w.add(v, dq);
+            }
+            for (w, v) in banded[band(dq)].iter_mut().zip(r) {
+                w.add(v, dq);
+            }
+        }
     });
+    if sampled {
+        // the worst samples start a local search over dq (any dq in R^N is a valid witness)
+        let one = Vector::<N>::repeat(1.0);
+        for (i, w) in worst.iter().enumerate() {
+            let f = |dq: &Vector<N>| ratios(dq).map_or(f64::INFINITY, |r| r[i]);
+            let mut starts = w.items().to_vec();
+            for b in &banded {
+                starts.extend_from_slice(b[i].items());
+            }
+            let r = Refine {
+                starts: starts.len(),
+                ..REFINE_DQ
+            };
+            let best = refine::minimise(&f, &starts, &one, &r);
+            let (value, at) = match i {
+                0 => (&mut out.r23, &mut out.at23),
+                1 => (&mut out.r23_half, &mut out.at23_half),
+                _ => (&mut out.r24, &mut out.at24),
+            };
+            if best.value < *value {
+                *value = best.value;
+                *at = best.at;
+            }
+        }
+    }
     out
 }
+
+/// Bands of `|dq|_inf` (factors of 2 from `delta/100`) whose worst sample starts a refinement.
+const DQ_BANDS: usize = 24;
+
+/// The refinement of the worst sampled `dq` of (23)/(24): the 8 worst per ratio (and the worst
+/// of each band of `|dq|`, [`DQ_BANDS`]), steps from
+/// 0.1 rad down to 1e-6 rad (the ratios vary on the scale of `delta` near 0), at most 1000
+/// evaluations each.
+pub const REFINE_DQ: Refine = Refine {
+    starts: 8,
+    step: 0.1,
+    min_step: 1e-6,
+    max_evals: 1000,
+};
 
 /// Terms of (23)/(24) at one `dq` that do not depend on `Kp`.
 pub(crate) struct PointTerms<const N: usize> {
@@ -469,6 +533,14 @@ pub(crate) struct PointTerms<const N: usize> {
     sdq: Vector<N>,
     /// `U(q) - U_d - dq^T G_d`.
     h0: f64,
+}
+
+impl<const N: usize> PointTerms<N> {
+    /// The (23) ratio (1/4 reading) for `quad = dq^T Kp dq`.
+    #[cfg(test)]
+    pub(crate) fn ratio23(&self, quad: f64) -> f64 {
+        (self.h0 + 0.25 * quad) / self.s2
+    }
 }
 
 pub(crate) fn point_terms<const N: usize>(

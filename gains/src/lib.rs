@@ -11,6 +11,7 @@
 //! * [`mod@design`]: the gain designer, which returns certified gains or a typed [`DesignError`].
 //! * [`bounds`]: the robot bounds sampled from an [`ofpid_plant::Plant`], and checking and
 //!   designing for a plant (with a simulated settling-time target).
+//! * [`refine`]: the local refinement (pattern search) of a sampled extreme.
 //! * [`sampling`]: grid or random states for `N` joints, and the label every output carries
 //!   ([`Basis`], [`Evidence`]): a sampled estimate is not a certificate.
 //! * [`studies`]: the Monte Carlo of global convergence (on all cores, reproducible per-run
@@ -26,13 +27,14 @@ pub mod conditions;
 pub mod design;
 pub mod grid;
 pub mod lemma;
+pub mod refine;
 pub mod sampling;
 pub mod shards;
 pub mod studies;
 
 pub use bounds::{
-    arm_bounds_analytic, check_plant, design_for_settling, design_plant, sampled_bounds,
-    PlantGravity, SampledBounds, SettlingDesign,
+    arm_bounds_analytic, check_plant, design_for_settling, design_plant, gravity_jacobian,
+    sampled_bounds, GravityGradient, PlantGravity, SampledBounds, SettlingDesign,
 };
 pub use conditions::{
     c0, check, lipschitz_in_s, Condition, Conditions, Gravity, GravityBounds, GravityModel,

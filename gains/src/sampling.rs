@@ -217,7 +217,8 @@ pub(crate) mod tests {
     }
 
     /// On the two-link arm the estimate lies inside the certified grid bound (and the closed
-    /// form), and more samples (the same first states, then more) only bring it closer.
+    /// form), more samples (the same first states, then more) only bring it closer, and the
+    /// refinement of the worst samples finds the closed form's extremes.
     #[test]
     fn sampled_estimate_is_within_the_grid_bound_and_approaches_it() {
         let arm = paper_arm();
@@ -253,11 +254,12 @@ pub(crate) mod tests {
             let (l, _) = eig_max(&arm, &e.mass_min_at);
             assert!((l - b.mass_min).abs() < 1e-12);
             let gap = (b.mass_min - lo) / lo + (hi - b.mass_max) / hi;
-            assert!(gap <= last_gap, "{n}: {gap} > {last_gap}");
+            assert!(gap <= last_gap + 1e-12, "{n}: {gap} > {last_gap}");
+            // refined from the worst samples: the closed form's extremes, even from 30 states
+            assert!(gap < 1e-9, "{n}: {gap}");
             last_gap = gap;
         }
-        // 30 000 states: within 0.1 % of the closed form, and C_M within 1 % of the grid's
-        assert!(last_gap < 1e-3, "{last_gap}");
+        // and C_M within 1 % of the grid's
         let e = sampled_bounds(&arm, Sampling::sampled(30_000, 7));
         assert!(e.bounds.coriolis > 0.99 * grid.coriolis_sampled, "{e:?}");
         assert!(e.bounds.coriolis <= cm * 1.02 + 1e-9);
@@ -411,5 +413,105 @@ pub(crate) mod tests {
         assert!(c.c24.at[..6].iter().all(|x| x.is_finite()));
         // gravity matters on this arm: G(q_d) is not zero
         assert!(PlantGravity(&p).gravity(&setpoint).norm() > 1.0);
+    }
+}
+
+#[cfg(test)]
+mod refine_tests {
+    use super::*;
+    use crate::bounds::{check_plant, gravity_jacobian, sampled_bounds, PlantGravity};
+    use crate::grid::{for_each_dq, gravity_stats_for, point_terms, GravityEval, GridSpec};
+    use ofpid_core::RegulatorConfig;
+    use ofpid_plant::{ChainSpec, Plant, UrdfChain, UrdfPlant};
+
+    /// examples/ur5.urdf.
+    fn ur5() -> UrdfPlant<6> {
+        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/ur5.urdf");
+        let chain = UrdfChain::from_file(p, &ChainSpec::default()).unwrap();
+        UrdfPlant::<6>::new(&chain).unwrap()
+    }
+
+    /// The gains of examples/ur5.toml.
+    fn ur5_gains() -> RegulatorConfig<6> {
+        RegulatorConfig {
+            sample_period: 0.002,
+            setpoint: Vector::<6>::from_column_slice(&[0.8, -1.2, 1.0, -1.4, 0.6, 0.4]),
+            lambda: 1.0,
+            alpha: 0.7,
+            beta: 1.0,
+            delta: 0.01,
+            kp: Vector::<6>::from_column_slice(&[100.0, 100.0, 100.0, 5.0, 5.0, 5.0]),
+            ki: Vector::<6>::from_column_slice(&[300.0, 300.0, 300.0, 15.0, 15.0, 15.0]),
+            kd: Vector::<6>::from_column_slice(&[20.0, 20.0, 20.0, 0.1, 0.1, 0.1]),
+            a: Vector::<6>::repeat(50.0),
+            b: Vector::<6>::repeat(50.0),
+            ..RegulatorConfig::default()
+        }
+    }
+
+    /// The reviewer's case: on the UR5 example (23) holds at all 2000 sampled `dq` and fails
+    /// near `|dq| = 1.8 rad`; the refinement of the worst samples finds the failure.
+    #[test]
+    fn refined_23_finds_the_ur5_failure_that_2000_samples_miss() {
+        let p = ur5();
+        let cfg = ur5_gains();
+        let sampling = Sampling::new(181);
+        let eval = GravityEval::for_joints::<6>(GridSpec::DEFAULT, &sampling);
+        assert!(matches!(eval, GravityEval::Sampled { samples: 2000, .. }));
+        let g = PlantGravity(&p);
+        let sat = cfg.saturation().unwrap();
+        // the raw minimum over the samples, as before the refinement
+        let check = crate::grid::gravity_conditions_with(
+            &g,
+            &sat,
+            &cfg.setpoint,
+            &cfg.kp,
+            0.5 * cfg.kd.max(),
+            &eval,
+        );
+        let stats = gravity_stats_for(&g, &cfg.setpoint, &eval);
+        let mut raw = f64::INFINITY;
+        for_each_dq(&eval, &sat, &check.radius, |dq| {
+            if let Some(t) = point_terms(&g, &sat, &cfg.setpoint, &stats, dq) {
+                let quad: f64 = (0..6).map(|j| cfg.kp[j] * dq[j] * dq[j]).sum();
+                raw = raw.min(t.ratio23(quad));
+            }
+        });
+        assert!(raw > 0.0, "the raw samples see (23) hold: {raw}");
+        assert!(check.r23 < 0.0, "refined: {}", check.r23);
+        // the refined value is a real value of the ratio at the dq it reports
+        let t = point_terms(&g, &sat, &cfg.setpoint, &stats, &check.at23).unwrap();
+        let quad: f64 = (0..6).map(|j| cfg.kp[j] * check.at23[j].powi(2)).sum();
+        assert!((t.ratio23(quad) - check.r23).abs() < 1e-9);
+        // and the check reports (23) as failing, an estimate still
+        let (_, c) = check_plant(&p, &cfg, sampling, GridSpec::DEFAULT).unwrap();
+        assert!(!c.c23.holds(), "{:?}", c.c23);
+        assert_eq!(c.evidence, Evidence::Estimate);
+    }
+
+    /// The gravity gradient of the UR5: the refined estimate is what a dense search around
+    /// its state finds, and no sample exceeds it.
+    #[test]
+    fn ur5_gravity_gradient_estimate_is_refined_and_printed_where() {
+        let p = ur5();
+        let b = sampled_bounds(&p, Sampling::default());
+        let gg = b.gravity_gradient;
+        assert!(!gg.basis.is_certificate());
+        let at = |q: &Vector<6>| {
+            let m = gravity_jacobian(&p, q);
+            let e = nalgebra::DMatrix::from_fn(6, 6, |i, j| m[(i, j)]).symmetric_eigenvalues();
+            e.iter().fold(0.0f64, |a, x| a.max(x.abs()))
+        };
+        assert!((at(&gg.at) - gg.bound).abs() < 1e-9 * gg.bound);
+        // 20 000 other random states: none above the refined value (by more than 0.5 %)
+        let mut rng = rng(99, 5);
+        let mut dense = 0.0f64;
+        for _ in 0..20_000 {
+            dense = dense.max(at(&torus_state::<6>(&mut rng)));
+        }
+        assert!(dense <= gg.bound * 1.005, "{dense} vs {}", gg.bound);
+        // a Pinocchio dense search gives 62 N m/rad for this URDF
+        assert!((gg.bound - 62.0).abs() < 3.0, "{}", gg.bound);
+        let _ = p.gravity(&gg.at);
     }
 }

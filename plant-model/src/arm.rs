@@ -11,7 +11,7 @@
 //! Christoffel form (so `M' - 2C` is skew-symmetric), whose product `C q'` is identical.
 
 use crate::error::{invalid, non_negative, positive};
-use crate::plant::{Coulomb, Plant};
+use crate::plant::{Coulomb, Plant, TrigDegrees};
 use crate::{Matrix, Vector};
 use ofpid_core::ConfigError;
 use serde::{Deserialize, Serialize};
@@ -175,6 +175,15 @@ impl Plant<2> for TwoLinkArm {
 
     fn viscous_friction(&self) -> Vector<2> {
         Vector::<2>::new(self.p.theta6, self.p.theta7)
+    }
+
+    /// `M` and `C` depend on `q2` only, through `cos q2` and `sin q2`; `U` is
+    /// `-theta4 cos q1 - theta5 cos(q1 + q2)`, of degree 1 in each angle.
+    fn trig_degrees(&self) -> Option<TrigDegrees<2>> {
+        Some(TrigDegrees {
+            mass: [0, 1],
+            potential: [1, 1],
+        })
     }
 
     fn coulomb_friction(&self) -> Coulomb<2> {

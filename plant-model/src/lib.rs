@@ -35,7 +35,7 @@ pub use arm::{ArmParams, TwoLinkArm};
 pub use closed_loop::{simulate, ClosedLoop, IntegratorKind, SimResult, SimSettings};
 pub use error::SimError;
 pub use metrics::{Metrics, MetricsAccumulator};
-pub use plant::{Coulomb, Plant};
+pub use plant::{Coulomb, Plant, TrigDegrees};
 pub use rigid_body::{UrdfPlant, STANDARD_GRAVITY};
 pub use robot::{
     Integrator, PlantState, RobotSim, DEFAULT_SUBSTEP, DEFAULT_TOLERANCE, VELOCITY_ERROR_TIME,

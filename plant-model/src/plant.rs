@@ -37,6 +37,39 @@ impl<const N: usize> Coulomb<N> {
     }
 }
 
+/// How the dynamics of a robot of revolute joints depend on each joint angle: every entry of
+/// `M(q)` and of `C(q, x)` (for fixed `x`) is a trigonometric polynomial of degree at most
+/// `mass[k]` in `q_k`, and `U(q)` (so every entry of `G` and of `dG/dq`) one of degree at most
+/// `potential[k]`. Bounds of the dynamics between grid points (`ofpid-gains`) rest on these
+/// degrees (Bernstein's inequality), so a plant states them only when they are exact bounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TrigDegrees<const N: usize> {
+    /// Degree of `M` and `C` in each joint angle.
+    pub mass: [u32; N],
+    /// Degree of `U` (and of `G`, `dG/dq`) in each joint angle.
+    pub potential: [u32; N],
+}
+
+impl<const N: usize> TrigDegrees<N> {
+    /// A serial chain of revolute joints on a fixed base: `M` and `C` of degree 2 in every
+    /// angle but the first (on which they do not depend: turning the whole chain about the
+    /// first axis changes no kinetic energy), `U` of degree 1 in every angle. In the links'
+    /// own frames each joint enters the Jacobian columns through one rigid motion about its
+    /// axis, whose entries are of degree 1 in its angle (`R(q) = I + sin q K + (1 - cos q) K^2`,
+    /// and its adjoint likewise), so `M = sum J^T I J` is of degree 2; a centre of mass is
+    /// moved by each joint once, so `U = -sum m g.c` is of degree 1.
+    pub fn serial_chain() -> Self {
+        let mut mass = [2; N];
+        if N > 0 {
+            mass[0] = 0;
+        }
+        Self {
+            mass,
+            potential: [1; N],
+        }
+    }
+}
+
 /// Rigid `N`-joint robot: `M(q) q'' + C(q, q') q' + D q' + f_c(q') + G(q) = tau`.
 ///
 /// Units: positions rad, velocities rad/s, torques N m, energy J.
@@ -83,6 +116,13 @@ pub trait Plant<const N: usize> {
     fn energy(&self, q: &Vector<N>, dq: &Vector<N>) -> f64 {
         self.kinetic_energy(q, dq) + self.potential_energy(q)
     }
+
+    /// The trigonometric degrees of `M`, `C` and `U` in each joint angle ([`TrigDegrees`]), if
+    /// the model guarantees them; `None` (the default) for a model that states nothing, whose
+    /// bounds between grid points can then not be proven.
+    fn trig_degrees(&self) -> Option<TrigDegrees<N>> {
+        None
+    }
 }
 
 impl<const N: usize, P: Plant<N> + ?Sized> Plant<N> for &P {
@@ -109,5 +149,8 @@ impl<const N: usize, P: Plant<N> + ?Sized> Plant<N> for &P {
     }
     fn mass_and_bias(&self, q: &Vector<N>, dq: &Vector<N>) -> (Matrix<N>, Vector<N>) {
         (**self).mass_and_bias(q, dq)
+    }
+    fn trig_degrees(&self) -> Option<TrigDegrees<N>> {
+        (**self).trig_degrees()
     }
 }

@@ -21,7 +21,7 @@
 //! symmetric Coulomb levels from `<dynamics friction>`, each overridable; the stiction itself
 //! is [`crate::RobotSim`]'s (the same code as for [`crate::TwoLinkArm`]).
 
-use crate::plant::{Coulomb, Plant};
+use crate::plant::{Coulomb, Plant, TrigDegrees};
 use crate::urdf::{BodyInertia, JointLimit, Transform, UrdfChain, UrdfError, MAX_JOINTS};
 use crate::{Matrix, Vector};
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
@@ -396,5 +396,10 @@ impl<const N: usize> Plant<N> for UrdfPlant<N> {
 
     fn coulomb_friction(&self) -> Coulomb<N> {
         self.coulomb
+    }
+
+    /// A serial chain of revolute joints on a fixed base ([`TrigDegrees::serial_chain`]).
+    fn trig_degrees(&self) -> Option<TrigDegrees<N>> {
+        Some(TrigDegrees::serial_chain())
     }
 }

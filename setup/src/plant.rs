@@ -10,8 +10,8 @@ use std::path::Path;
 
 use ofpid_core::Vector;
 use ofpid_plant::{
-    ArmParams, ChainSpec, Coulomb, Matrix, Plant, SimError, TwoLinkArm, UrdfChain, UrdfError,
-    UrdfPlant,
+    ArmParams, ChainSpec, Coulomb, Matrix, Plant, SimError, TrigDegrees, TwoLinkArm, UrdfChain,
+    UrdfError, UrdfPlant,
 };
 
 use crate::config::PlantConfig;
@@ -147,6 +147,20 @@ impl<const N: usize> Plant<N> for RobotPlant<N> {
                 }
             }
             RobotPlant::Urdf(u) => u.coulomb_friction(),
+        }
+    }
+    fn trig_degrees(&self) -> Option<TrigDegrees<N>> {
+        match self {
+            RobotPlant::Arm(a) => a.trig_degrees().map(|d| {
+                let mut out = TrigDegrees {
+                    mass: [0; N],
+                    potential: [0; N],
+                };
+                out.mass.copy_from_slice(&d.mass);
+                out.potential.copy_from_slice(&d.potential);
+                out
+            }),
+            RobotPlant::Urdf(u) => u.trig_degrees(),
         }
     }
     fn coriolis_torque(&self, q: &Vector<N>, dq: &Vector<N>) -> Vector<N> {
