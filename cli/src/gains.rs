@@ -79,9 +79,10 @@ enum GainsCommand {
 /// `ofpid gains check --help`: the exit statuses, like `cmp` and `diff`.
 const CHECK_EXIT: &str =
     "Any robot of 1 to 12 joints (the paper's arm or [plant] urdf = FILE). Where the grid over the \
-torus is cheap (two joints at --points 181) the bounds are certified; for more joints they are the \
-worst of --samples random states on the whole torus (seed --seed), an estimate that is not a \
-certificate: the verdict then reads NOT CERTIFIED (estimate).\n\nExit status: 0 if the gains are \
+torus is cheap (two joints at --points 181) the bounds are proven (grid values plus margins from \
+derivative bounds); for more joints they are the worst of --samples random states on the whole \
+torus (seed --seed), refined by a local search, an estimate that is not a certificate: the verdict \
+then reads NOT CERTIFIED (estimate).\n\nExit status: 0 if the gains are \
 certified (YES), 1 if a condition fails (NO; the table is still printed), 2 on an error (bad \
 configuration, unreadable file, bad flag value), 3 if every condition holds at the sampled states \
 but the bounds are an estimate (NOT CERTIFIED).";
@@ -181,7 +182,8 @@ is a URDF robot ([plant] urdf) (`ofpid gains check` and `ofpid gains design` tak
 #[derive(Debug, Args)]
 struct SamplingArgs {
     /// Random states on the torus when a grid is too large (more than 2 10^5 points, with
-    /// three joints or more): the bounds are then the worst state found, an estimate.
+    /// three joints or more): the bounds are then the worst state found (after a local search
+    /// from the worst samples), an estimate.
     #[arg(long, value_name = "N", default_value_t = Sampling::DEFAULT_SAMPLES, value_parser = parse_runs, allow_hyphen_values = true)]
     samples: usize,
     /// Seed of the random states.
@@ -538,7 +540,7 @@ fn fmt_bounds<const N: usize>(b: &SampledBounds<N>, plant: &RobotPlant<N>) -> St
     let _ = match b.basis {
         Basis::Grid { points } if N == 2 => writeln!(
             s,
-            "robot bounds ({points}x{points} grid over the torus, margins included{}):",
+            "robot bounds ({points}x{points} grid over the torus, proven margins included{}):",
             if closed.is_some() {
                 "; closed form in brackets"
             } else {
@@ -547,11 +549,11 @@ fn fmt_bounds<const N: usize>(b: &SampledBounds<N>, plant: &RobotPlant<N>) -> St
         ),
         Basis::Grid { points } => writeln!(
             s,
-            "robot bounds (certified grid bound: {points}^{N} grid over the torus, margins included):"
+            "robot bounds (certified grid bound: {points}^{N} grid over the torus, proven margins included):"
         ),
         Basis::Sampled { samples, seed } => writeln!(
             s,
-            "robot bounds (sampled estimate, NOT a certificate: the worst of {samples} random states on the whole torus [-pi, pi)^{N}, seed {seed}, no margins{}):",
+            "robot bounds (sampled estimate, NOT a certificate: the worst of {samples} random states on the whole torus [-pi, pi)^{N}, seed {seed}, refined by a local search from the worst samples, no margins{}):",
             if closed.is_some() {
                 "; closed form in brackets"
             } else {
@@ -574,6 +576,22 @@ fn fmt_bounds<const N: usize>(b: &SampledBounds<N>, plant: &RobotPlant<N>) -> St
         bracket(cm),
         list(bb.viscous.as_slice(), None)
     );
+    let gg = &b.gravity_gradient;
+    let _ = match gg.basis {
+        Basis::Grid { .. } => writeln!(
+            s,
+            "  |dG/dq|_2 <= {:.4} N m/rad (gravity gradient: grid maximum {:.4} at q = [{}] rad, plus the proven margin)",
+            gg.bound,
+            gg.sampled,
+            list(gg.at.as_slice(), Some(3))
+        ),
+        Basis::Sampled { samples, .. } => writeln!(
+            s,
+            "  |dG/dq|_2 = {:.4} N m/rad (gravity gradient: on {samples} samples, an estimate: the largest found, at q = [{}] rad)",
+            gg.bound,
+            list(gg.at.as_slice(), Some(3))
+        ),
+    };
     if let Basis::Sampled { .. } = b.basis {
         for (what, at) in [
             ("lambda_m(M)", &b.mass_min_at),
@@ -598,7 +616,7 @@ fn fmt_bounds<const N: usize>(b: &SampledBounds<N>, plant: &RobotPlant<N>) -> St
         if !limited.is_empty() {
             let _ = writeln!(
                 s,
-                "  note: the URDF's position limits ({} rad) are not used: the whole torus is sampled, a superset of the reachable states, so the bounds are safe but may be loose",
+                "  note: the URDF's position limits ({} rad) are not used: the whole torus is sampled, a superset of the reachable states, so the bounds cover every reachable state but may be loose",
                 limited.join(", ")
             );
         }
@@ -606,18 +624,36 @@ fn fmt_bounds<const N: usize>(b: &SampledBounds<N>, plant: &RobotPlant<N>) -> St
     s
 }
 
-fn verdict(c: &Condition) -> &'static str {
-    if c.holds() {
-        "holds"
-    } else {
-        "FAILS"
+/// The verdict of one row. A row that rests on random states (`samples`: how many) holds
+/// only on them: `holds on 2000 samples (estimate)`. A failure at a sample is a real one.
+fn verdict(c: &Condition, samples: Option<usize>) -> String {
+    match (c.holds(), samples) {
+        (false, _) => "FAILS".to_string(),
+        (true, None) => "holds".to_string(),
+        (true, Some(n)) => format!("holds on {n} samples (estimate)"),
     }
 }
 
-/// The conditions as a text table; `gravity` is how (23)/(24) were evaluated.
+/// How many random states a row rests on (`None`: proven): (21) involves only the gains,
+/// (20) and (22) the bounds of `M` and `C`, (23)/(24) the gravity figures.
+fn row_samples(row: &Condition, bounds: &Basis, gravity: &Basis) -> Option<usize> {
+    let basis = match row.name {
+        "(21)" => return None,
+        "(23)" | "(23) with 1/2" | "(24)" => gravity,
+        _ => bounds,
+    };
+    match *basis {
+        Basis::Grid { .. } => None,
+        Basis::Sampled { samples, .. } => Some(samples),
+    }
+}
+
+/// The conditions as a text table; `bounds` is what the bounds of `M` and `C` rest on,
+/// `gravity` how (23)/(24) were evaluated.
 fn table<const N: usize>(
     c: &Conditions,
     cfg: &RegulatorConfig<N>,
+    bounds: &Basis,
     gravity: &GravityEval,
 ) -> String {
     let mut s = String::new();
@@ -637,14 +673,14 @@ fn table<const N: usize>(
         GravityEval::Grid(_) => {
             let _ = writeln!(
                 s,
-                "(23)/(24) for q_d = [{qd}] rad over all dq (grid + analytic tail; a' and a are lower bounds up to the grid's resolution)"
+                "(23)/(24) for q_d = [{qd}] rad over all dq (grid + analytic tail, with proven margins between the grid points: a' and a are lower bounds, at most 2 % below the grid's minimum; a figure that fails is the worst grid point)"
             );
             false
         }
         GravityEval::Sampled { samples, seed, .. } => {
             let _ = writeln!(
                 s,
-                "(23)/(24) for q_d = [{qd}] rad over all dq (sampled estimate, NOT a certificate: G and U at {samples} random states on the torus, dq on every single-joint grid line and at {samples} random points of the box, seed {seed}, analytic tail; a' and a are the worst found)"
+                "(23)/(24) for q_d = [{qd}] rad over all dq (sampled estimate, NOT a certificate: G and U at {samples} random states on the torus, dq on every single-joint grid line and at {samples} random points of the box, seed {seed}, the worst refined by a local search, analytic tail; a' and a are the worst found)"
             );
             true
         }
@@ -673,7 +709,7 @@ fn table<const N: usize>(
             op,
             row.rhs,
             row.margin(),
-            verdict(row),
+            verdict(row, row_samples(row, bounds, &gravity.basis())),
             row.what,
             where_
         );
@@ -684,7 +720,7 @@ fn table<const N: usize>(
             "NO (a condition fails; some figures are sampled estimates)".to_string()
         }
         Verdict::Fails => "NO".to_string(),
-        Verdict::Estimate => "NOT CERTIFIED (estimate): every condition holds at the sampled states, which proves nothing between them".to_string(),
+        Verdict::Estimate => "NOT CERTIFIED (estimate): every condition holds at the sampled states and where their local search led, which proves nothing elsewhere".to_string(),
     };
     let _ = writeln!(
         s,
@@ -729,7 +765,7 @@ fn check_joints<const N: usize>(a: &CheckArgs) -> anyhow::Result<Verdict> {
             list(g.u_min_at.as_slice(), Some(3))
         );
     }
-    print!("{}", table(&c, k, &gravity));
+    print!("{}", table(&c, k, &b.basis, &gravity));
     if cfg.plant.coulomb {
         println!("note: the proof leaves out the Coulomb friction of [plant]; the conditions are for the robot without it");
     }
@@ -864,7 +900,8 @@ fn design_toml<const N: usize>(
             row.name,
             row.lhs,
             row.rhs,
-            verdict(row)
+            // design grids both or samples both (91 points: a grid for one or two joints only)
+            verdict(row, row_samples(row, basis, basis))
         );
     }
     if let Some(u) = base.plant.urdf.as_ref().filter(|u| u.is_relative()) {

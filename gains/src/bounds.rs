@@ -42,6 +42,9 @@ impl<P: Plant<N>, const N: usize> GravityModel<N> for PlantGravity<'_, P> {
     fn potential(&self, q: &Vector<N>) -> f64 {
         self.0.potential_energy(q)
     }
+    fn potential_degrees(&self) -> Option<[u32; N]> {
+        self.0.trig_degrees().map(|d| d.potential)
+    }
 }
 
 /// Bounds of a plant over the torus, with what they rest on, the margin added and the worst

@@ -122,6 +122,13 @@ pub trait GravityModel<const N: usize> {
     fn gravity(&self, q: &Vector<N>) -> Vector<N>;
     /// Potential energy `U(q)` (J).
     fn potential(&self, q: &Vector<N>) -> f64;
+    /// The trigonometric degree of `U` in each joint angle, if the model guarantees one
+    /// (`ofpid_plant::TrigDegrees::potential`): (23)/(24) on a grid are then proven between
+    /// the grid points too ([`crate::grid::gravity_conditions`]); `None` (the default) leaves
+    /// them a grid minimum, an estimate.
+    fn potential_degrees(&self) -> Option<[u32; N]> {
+        None
+    }
 }
 
 /// Gravity information for (23)/(24) when no model is at hand: Property 4 of the paper
@@ -359,8 +366,9 @@ pub fn check<const N: usize>(
     let half_kd = 0.5 * kd_max;
     let with_model = |model: &dyn GravityModel<N>, eval: GravityEval| {
         let g = gravity_conditions_with(model, &sat, &cfg.setpoint, &cfg.kp, half_kd, &eval);
-        // a grid with the analytic tail gives lower bounds; random states only the worst seen
-        let lower_bound = g.basis.is_certificate();
+        // a grid with the analytic tail and the margins gives lower bounds; random states
+        // (or a grid without derivative bounds) only the worst seen
+        let lower_bound = g.proven;
         let mut at23 = [0.0; MAX_JOINTS];
         let mut at23h = [0.0; MAX_JOINTS];
         let mut at24 = [0.0; MAX_JOINTS];
@@ -396,7 +404,12 @@ pub fn check<const N: usize>(
             at: at24,
             lower_bound,
         };
-        (c23, c23_half, c24, g.basis.evidence())
+        let evidence = if g.proven {
+            Evidence::Certificate
+        } else {
+            Evidence::Estimate
+        };
+        (c23, c23_half, c24, evidence)
     };
     let (c23, c23_half, c24, gravity_evidence) = match gravity {
         Gravity::Bounds(g) => {
@@ -544,13 +557,19 @@ mod tests {
         assert!((r.c20.rhs - 0.025).abs() < 1e-12 && r.c20.lhs == 0.1 && r.c20.holds());
         assert!((r.c21.lhs - 2.0).abs() < 1e-12 && (r.c21.rhs - 0.02).abs() < 1e-12);
         assert!((r.c22.rhs - 8e-4).abs() < 1e-15 && (r.c22_factor2.rhs - 4e-4).abs() < 1e-15);
-        let want24 = 40.0 + 2.0 * 1f64.sin();
-        assert!((r.c24.lhs - want24).abs() < 1e-3, "{:?}", r.c24);
+        // the left sides are proven lower bounds (2 % below the grid's minimum, which is the
+        // infimum here to 1e-3): below the true infimum, and close to it
+        let proven = |c: &Condition, want: f64| {
+            assert!(
+                c.lhs <= want + 1e-6 && c.lhs >= 0.975 * want,
+                "{c:?} vs {want}"
+            );
+            assert!(c.lower_bound);
+        };
+        proven(&r.c24, 40.0 + 2.0 * 1f64.sin());
         assert_eq!(r.c24.rhs, 2.0);
-        let want23 = 2.0 * (1.0 - 1f64.cos()) + 10.0;
-        assert!((r.c23.lhs - want23).abs() < 1e-3, "{:?}", r.c23);
-        let want23h = 2.0 * (1.0 - 1f64.cos()) + 20.0;
-        assert!((r.c23_half.lhs - want23h).abs() < 1e-3, "{:?}", r.c23_half);
+        proven(&r.c23, 2.0 * (1.0 - 1f64.cos()) + 10.0);
+        proven(&r.c23_half, 2.0 * (1.0 - 1f64.cos()) + 20.0);
         assert!(r.certified());
         // lambda = 0.05 breaks (20) only: 0.05 * 2.5 = 0.125 > 0.1
         let mut bad = cfg;
@@ -575,7 +594,11 @@ mod tests {
         )
         .unwrap();
         let want = 4.0 * core::f64::consts::PI / 3.0 - 3f64.sqrt();
-        assert!((r.c24.lhs - want).abs() < 2e-3, "{:?}", r.c24);
+        assert!(
+            r.c24.lhs <= want + 1e-6 && r.c24.lhs > 0.975 * want,
+            "{:?}",
+            r.c24
+        );
         assert!(r.c24.holds() && r.c23.holds());
         // Kp = 0.5: min of 0.5 x + 2 sin x at cos x = -1/4, sin x < 0: 0.295 < 2, fails.
         weak.kp[0] = 0.5;
@@ -587,6 +610,7 @@ mod tests {
         .unwrap();
         let x = 2.0 * core::f64::consts::PI - (-0.25f64).acos();
         let want = 0.5 * x + 2.0 * x.sin();
+        // refuted at a grid point: the figure is that witness, not a bound
         assert!((r.c24.lhs - want).abs() < 2e-3, "{:?} vs {want}", r.c24);
         assert!(!r.c24.holds());
         // q_d = pi/2 (horizontal, G_d = 2): U - U_d - x G_d = 2 sin x - 2x, with x^2/8 it is

@@ -123,6 +123,25 @@ pub struct GravityStats<const N: usize> {
     pub u_min_at: Vector<N>,
     /// A grid over the torus or random states.
     pub basis: Basis,
+    /// On a grid, for a model that states the degrees of `U`: the derivative bounds that
+    /// make (23)/(24) proven between the grid points; `None` otherwise.
+    pub proof: Option<GravityProof<N>>,
+}
+
+/// Bounds over the whole torus that the margins of (23)/(24) between `dq` grid points rest on
+/// (from a torus grid, proven as the bounds of `M` are, [`crate::bounds::sampled_bounds`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GravityProof<const N: usize> {
+    /// Degree of `U` in each joint angle.
+    pub degrees: [u32; N],
+    /// `max U - min U` (J), bounded from above.
+    pub u_spread: f64,
+    /// `max_q |dG/dq(q)|_2` (N m/rad), bounded from above.
+    pub hessian: f64,
+    /// `dG/dq(q_d)` (N m/rad), central differences, made symmetric.
+    pub hessian_d: ofpid_plant::Matrix<N>,
+    /// Bound of the error of `hessian_d` in the Frobenius norm (N m/rad).
+    pub hessian_d_error: f64,
 }
 
 /// Samples `model` over the torus with `points` per joint and differentiates at `q_d`.
@@ -133,12 +152,75 @@ pub fn gravity_stats<const N: usize>(
 ) -> GravityStats<N> {
     let points = points.max(8);
     let step = 2.0 * core::f64::consts::PI / points as f64;
+    let degrees = model.potential_degrees();
     let mut acc = StatsAcc::new();
+    let mut hess = 0.0f64;
     for_each_index::<N>(points, |idx| {
         let q = Vector::<N>::from_fn(|j, _| idx[j] as f64 * step);
         acc.add(model, q);
+        if degrees.is_some() {
+            hess = hess.max(sym_norm(&model_jacobian(model, &q)));
+        }
     });
-    acc.finish(model, setpoint, Basis::Grid { points })
+    let (umin, umax) = (acc.umin, acc.umax);
+    let mut stats = acc.finish(model, setpoint, Basis::Grid { points });
+    let Some(degrees) = degrees else {
+        return stats;
+    };
+    // the margins of the bounds of M (crate::bounds), with the degrees of U
+    let a: f64 = degrees
+        .iter()
+        .map(|&d| (d as f64).powi(2) * step * step / 16.0)
+        .sum();
+    if 2.0 * a >= 0.5 {
+        return stats;
+    }
+    let u_spread = (umax - umin).max(0.0) / (1.0 - 2.0 * a);
+    // the spread of each G_j and the drop of U, at least the grid's plus the proven margin
+    let g_margin = 1.0 / (1.0 - 2.0 * a);
+    stats.spread = stats.spread.map(|x| x.max(x / 1.05 * g_margin));
+    stats.u_drop = stats.u_drop.max(stats.u_d - umin + a * u_spread);
+    let pmax = degrees.iter().copied().max().unwrap_or(0) as f64;
+    let h = crate::bounds::GRADIENT_STEP;
+    let fd_error = N as f64 * h * h / 6.0 * pmax.powi(4) * u_spread / 2.0;
+    stats.proof = Some(GravityProof {
+        degrees,
+        u_spread,
+        hessian: (hess + fd_error) / (1.0 - 2.0 * a),
+        hessian_d: model_jacobian(model, setpoint),
+        hessian_d_error: fd_error,
+    });
+    stats
+}
+
+/// `dG/dq(q)` of a gravity model by central differences, made symmetric (as
+/// [`crate::bounds::gravity_jacobian`] for a plant).
+fn model_jacobian<const N: usize>(
+    model: &dyn GravityModel<N>,
+    q: &Vector<N>,
+) -> ofpid_plant::Matrix<N> {
+    let h = crate::bounds::GRADIENT_STEP;
+    let mut j = ofpid_plant::Matrix::<N>::zeros();
+    for k in 0..N {
+        let mut qp = *q;
+        let mut qm = *q;
+        qp[k] += h;
+        qm[k] -= h;
+        j.set_column(k, &((model.gravity(&qp) - model.gravity(&qm)) / (2.0 * h)));
+    }
+    (j + j.transpose()) * 0.5
+}
+
+/// Smallest and largest eigenvalue of a symmetric matrix.
+fn sym_eig<const N: usize>(m: &ofpid_plant::Matrix<N>) -> (f64, f64) {
+    let d = nalgebra::DMatrix::from_fn(N, N, |i, j| 0.5 * (m[(i, j)] + m[(j, i)]));
+    let e = d.symmetric_eigenvalues();
+    (e.min(), e.max())
+}
+
+fn sym_norm<const N: usize>(m: &ofpid_plant::Matrix<N>) -> f64 {
+    let (lo, hi) = sym_eig(m);
+    lo.abs().max(hi.abs())
 }
 
 /// [`gravity_stats`] from `samples` states uniform on the torus (seed `seed`): an estimate.
@@ -176,6 +258,7 @@ struct StatsAcc<const N: usize> {
     gmin: Vector<N>,
     gmax: Vector<N>,
     umin: f64,
+    umax: f64,
     umin_at: Vector<N>,
 }
 
@@ -185,6 +268,7 @@ impl<const N: usize> StatsAcc<N> {
             gmin: Vector::<N>::repeat(f64::INFINITY),
             gmax: Vector::<N>::repeat(f64::NEG_INFINITY),
             umin: f64::INFINITY,
+            umax: f64::NEG_INFINITY,
             umin_at: Vector::<N>::zeros(),
         }
     }
@@ -194,6 +278,7 @@ impl<const N: usize> StatsAcc<N> {
         self.gmin = self.gmin.inf(&g);
         self.gmax = self.gmax.sup(&g);
         let u = model.potential(&q);
+        self.umax = self.umax.max(u);
         if u < self.umin {
             self.umin = u;
             self.umin_at = q;
@@ -229,6 +314,7 @@ impl<const N: usize> StatsAcc<N> {
             u_drop: (u_d - umin) * 1.05 + 1e-12,
             u_min_at,
             basis,
+            proof: None,
         }
     }
 }
@@ -351,8 +437,15 @@ pub struct GravityCheck<const N: usize> {
     pub at24: Vector<N>,
     /// Half-widths of the box of `dq` that was gridded (rad).
     pub radius: Vector<N>,
-    /// A grid (lower bounds up to its resolution) or random states (an estimate).
+    /// A grid or random states (an estimate).
     pub basis: Basis,
+    /// `true` if `r23`, `r23_half` and `r24` are proven lower bounds over every `dq`: a grid
+    /// with the margins between its points ([`GravityStats::proof`]) and the analytic tail.
+    /// Otherwise they are the worst values found (at grid points or samples): an estimate.
+    pub proven: bool,
+    /// The smallest ratios at the grid points or samples themselves, before any margin:
+    /// (23), (23) with 1/2, (24).
+    pub found: [f64; 3],
 }
 
 /// Box half-widths `R_j` outside of which the analytic tail bounds give ratios of at least
@@ -434,6 +527,8 @@ pub fn gravity_conditions_with<const N: usize>(
         at24: Vector::repeat(f64::INFINITY),
         radius,
         basis: eval.basis(),
+        proven: false,
+        found: [t23, t23, t24],
     };
     let sampled = matches!(eval, GravityEval::Sampled { .. });
     let k = if sampled { REFINE_DQ.starts } else { 1 };
@@ -505,6 +600,302 @@ pub fn gravity_conditions_with<const N: usize>(
                 *at = best.at;
             }
         }
+    }
+    out.found = [out.r23, out.r23_half, out.r24];
+    if let (GravityEval::Grid(spec), Some(proof)) = (eval, stats.proof.as_ref()) {
+        let rhs = [0.0, 0.0, half_kd];
+        let lower =
+            proven_lower_bounds(model, sat, setpoint, &stats, proof, kp, &radius, spec, rhs);
+        out.r23 = out.r23.min(lower[0]);
+        out.r23_half = out.r23_half.min(lower[1]);
+        out.r24 = out.r24.min(lower[2]);
+        out.proven = true;
+    }
+    out
+}
+
+/// Lower bounds of the (23) (1/4 and 1/2) and (24) ratios over the box of `dq` (`radius`),
+/// between the grid points too.
+///
+/// * Inside `[-delta, delta]^N` `s` is linear (`s = s'(0) dq`): by Taylor's theorem at
+///   `dq = 0`, `U(q_d + dq) - U_d - dq.G_d = dq^T H_d dq/2 + R` with `|R| <= T |dq|^3/6`, and
+///   `dq.(G(q_d + dq) - G_d) = dq^T H_d dq + R'` with `|R'| <= T |dq|^3/2`, where
+///   `H_d = dG/dq(q_d)` and `T = sigma^3 (max U - min U)/2` bounds every third directional
+///   derivative of `U` (Bernstein's inequality along a line: `t -> U(q + t w)` is a sum of
+///   `cos`/`sin` of frequencies at most `sigma = sqrt(sum_k p_k^2)` for a unit `w`). So the
+///   (23) ratio is at least `(lambda_m(H_d/2 + c Kp) - T sqrt(N) delta/6)/s'(0)^2` and the (24)
+///   ratio at least `(lambda_m(H_d + Kp) - T sqrt(N) delta/2)/s'(0)`.
+/// * On every other cell of the grid (the kinks `0`, `+-delta`, `+-beta` are grid points, so
+///   `s` is smooth inside a cell) the numerator is at least its smallest corner value less
+///   `sum_k h_k^2/8 max d^2/d dq_k^2` (multilinear interpolation, as for `M`), with the second
+///   derivatives bounded from `|dG/dq| <= hessian`, `|d^3 U| <= p^3 (max U - min U)/2`, the
+///   spread of `G`, and `s'`, `s''` at the cell's ends (monotone on each piece); `|s|^2` lies
+///   between its values at the cell's corners nearest to and farthest from 0.
+#[allow(clippy::too_many_arguments)]
+fn proven_lower_bounds<const N: usize>(
+    model: &dyn GravityModel<N>,
+    sat: &Saturation,
+    setpoint: &Vector<N>,
+    stats: &GravityStats<N>,
+    proof: &GravityProof<N>,
+    kp: &Vector<N>,
+    radius: &Vector<N>,
+    spec: &GridSpec,
+    rhs: [f64; 3],
+) -> [f64; 3] {
+    let n = N as f64;
+    let (delta, beta, alpha) = (sat.delta(), sat.beta(), sat.alpha());
+    let slope0 = sat.s(delta) / delta;
+    let half_spread = proof.u_spread / 2.0;
+    let sigma = proof
+        .degrees
+        .iter()
+        .map(|&p| (p as f64).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let third = sigma.powi(3) * half_spread;
+    // the Taylor box [-e0, e0]^N around 0, e0 = delta/16 (so that the remainder is small)
+    let e0 = delta / 16.0;
+    // the grid: sorted axis points, with +-e0
+    let axes: Vec<Vec<f64>> = (0..N)
+        .map(|j| {
+            let mut v: Vec<f64> = (0..spec.axis_len())
+                .map(|k| axis_point(spec, sat, radius[j], k))
+                .chain([e0.min(radius[j]), -e0.min(radius[j])])
+                .collect();
+            v.sort_by(f64::total_cmp);
+            v.dedup();
+            v
+        })
+        .collect();
+    let rmax = n.sqrt() * e0;
+    let kpm = ofpid_plant::Matrix::<N>::from_diagonal(kp);
+    let e = proof.hessian_d_error;
+    let inner23 = |c: f64| {
+        (sym_eig(&(proof.hessian_d * 0.5 + kpm * c)).0 - 0.5 * e - third * rmax / 6.0)
+            / (slope0 * slope0)
+    };
+    let mut out = [
+        inner23(0.25),
+        inner23(0.5),
+        (sym_eig(&(proof.hessian_d + kpm)).0 - e - 0.5 * third * rmax) / slope0,
+    ];
+    // per point: U - U_d - dq.G_d, dq^T Kp dq, s^T (G - G_d) + s^T Kp dq
+    let vertex = |dq: &Vector<N>| -> [f64; 3] {
+        let q = setpoint + dq;
+        let s = dq.map(|x| sat.s(x));
+        let g = model.gravity(&q) - stats.g_d;
+        [
+            model.potential(&q) - stats.u_d - dq.dot(&stats.g_d),
+            (0..N).map(|j| kp[j] * dq[j] * dq[j]).sum(),
+            s.dot(&g) + (0..N).map(|j| kp[j] * s[j] * dq[j]).sum::<f64>(),
+        ]
+    };
+    let len: Vec<usize> = axes.iter().map(Vec::len).collect();
+    let mut stride = vec![1usize; N + 1];
+    for j in 0..N {
+        stride[j + 1] = stride[j] * len[j];
+    }
+    let vals: Vec<[f64; 3]> = (0..stride[N])
+        .map(|i| {
+            vertex(&Vector::<N>::from_fn(|j, _| {
+                axes[j][(i / stride[j]) % len[j]]
+            }))
+        })
+        .collect();
+    // |s'| and |s''| bounds on [a, b] (0 <= a < b, within one smooth piece)
+    let slopes = |a: f64, b: f64| -> Option<(f64, f64)> {
+        let tol = 1e-12 * beta;
+        if b <= delta + tol {
+            Some((slope0, 0.0))
+        } else if a >= beta - tol {
+            Some((0.0, 0.0))
+        } else if a >= delta - tol && b <= beta + tol {
+            let a = a.max(delta);
+            let d1 = alpha * a.powf(alpha - 1.0).max(b.powf(alpha - 1.0));
+            let d2 = alpha * (alpha - 1.0).abs() * a.powf(alpha - 2.0).max(b.powf(alpha - 2.0));
+            Some((d1, d2))
+        } else {
+            None // a kink inside the cell: cannot happen, the kinks are grid points
+        }
+    };
+    let third_g: Vec<f64> = (0..N)
+        .map(|k| {
+            let pk = proof.degrees[k] as f64;
+            proof
+                .degrees
+                .iter()
+                .map(|&pj| pk * pk * pj as f64 * half_spread)
+                .sum::<f64>()
+        })
+        .collect();
+    let level = sat.level();
+    // corner data: the three numerators and |s|^2
+    let corner_of = |v: &[f64; 3], dq: &Vector<N>| -> [f64; 4] {
+        let s2: f64 = dq.iter().map(|x| sat.s(*x).powi(2)).sum();
+        [v[0] + 0.25 * v[1], v[0] + 0.5 * v[1], v[2], s2]
+    };
+    // The smallest ratios at the grid points; a condition that fails there fails (a witness)
+    let mut found = [f64::INFINITY; 3];
+    for (i, v) in vals.iter().enumerate() {
+        let dq = Vector::<N>::from_fn(|j, _| axes[j][(i / stride[j]) % len[j]]);
+        let c = corner_of(v, &dq);
+        if c[3] > 0.0 {
+            for r in 0..3 {
+                found[r] = found[r].min(c[r] / c[3]);
+            }
+        }
+    }
+    // what each cell must show: ratio >= target, 2 % below the grid's minimum (or halfway
+    // to the right-hand side); nothing for a condition the grid already refutes
+    let target: [f64; 3] = core::array::from_fn(|r| {
+        let t = found[r] - 0.02 * found[r].abs();
+        if found[r] <= rhs[r] {
+            f64::NEG_INFINITY
+        } else if t <= rhs[r] {
+            0.5 * (found[r] + rhs[r])
+        } else {
+            t
+        }
+    });
+    // On the cell [lo, hi] with corners `c`: for each ratio, whether num - t |s|^2 >= 0 on
+    // the whole cell (its smallest corner value less the interpolation margin: the curvature
+    // of num bounded from above, and that of -t |s|^2, which is <= 0 for t >= 0 and
+    // alpha >= 1/2), and the decoupled bound (num's lower bound over |s|^2's range).
+    // Also the coordinate to split (largest margin).
+    let cell = |lo: &[f64; N], hi: &[f64; N], c: &dyn Fn(usize) -> [f64; 4]| {
+        let (mut s2min, mut s2max) = (0.0, 0.0);
+        let mut m = [0.0f64; 3];
+        let mut ms = [0.0f64; 3];
+        let (mut widest, mut wmax) = (0, -1.0);
+        for k in 0..N {
+            let (a, b) = if lo[k] >= 0.0 {
+                (lo[k], hi[k])
+            } else {
+                (-hi[k], -lo[k])
+            };
+            s2min += sat.s(a).powi(2);
+            s2max += sat.s(b).powi(2);
+            let w2 = (hi[k] - lo[k]).powi(2) / 8.0;
+            let hkk = proof
+                .hessian
+                .min(proof.degrees[k].pow(2) as f64 * half_spread);
+            let Some((d1, d2)) = slopes(a, b) else {
+                return ([false; 3], [f64::NEG_INFINITY; 3], k);
+            };
+            let mk = [
+                w2 * (hkk + 0.5 * kp[k]).max(0.0),
+                w2 * (hkk + kp[k]).max(0.0),
+                w2 * (d2 * (stats.spread[k] + kp[k] * b)
+                    + 2.0 * d1 * (proof.hessian + kp[k])
+                    + level * third_g[k]),
+            ];
+            let s2curv = w2 * 2.0 * (d1 * d1 + level * d2);
+            for r in 0..3 {
+                m[r] += mk[r];
+                if target[r] < 0.0 || alpha < 0.5 {
+                    ms[r] += s2curv * target[r].abs();
+                }
+            }
+            let share: f64 = mk.iter().sum();
+            if share > wmax {
+                (widest, wmax) = (k, share);
+            }
+        }
+        let mut fmin = [f64::INFINITY; 3];
+        let mut nmin = [f64::INFINITY; 3];
+        for corner in 0..(1usize << N) {
+            let v = c(corner);
+            for r in 0..3 {
+                if target[r].is_finite() {
+                    fmin[r] = fmin[r].min(v[r] - target[r] * v[3]);
+                }
+                nmin[r] = nmin[r].min(v[r]);
+            }
+        }
+        let mut ok = [true; 3];
+        let mut bound = [f64::INFINITY; 3];
+        for r in 0..3 {
+            ok[r] = !target[r].is_finite() || fmin[r] - m[r] - ms[r] >= 0.0;
+            let num = nmin[r] - m[r];
+            bound[r] = if num >= 0.0 { num / s2max } else { num / s2min };
+        }
+        (ok, bound, widest)
+    };
+    // the cells: certified against the target, else split in two (branch and bound) at most
+    // DEPTH times and into at most LEAVES cells; a cell left uncertified keeps its decoupled
+    // bound (valid, looser)
+    const DEPTH: usize = 14;
+    const LEAVES: usize = 2048;
+    let point = |lo: &[f64; N], hi: &[f64; N], corner: usize| {
+        Vector::<N>::from_fn(|j, _| if (corner >> j) & 1 == 1 { hi[j] } else { lo[j] })
+    };
+    let cells: usize = len.iter().map(|l| l.saturating_sub(1)).product();
+    let mut stack: Vec<([f64; N], [f64; N], usize)> = Vec::new();
+    for c in 0..cells {
+        let mut rem = c;
+        let mut idx = [0usize; N];
+        for j in 0..N {
+            idx[j] = rem % (len[j] - 1);
+            rem /= len[j] - 1;
+        }
+        let lo: [f64; N] = core::array::from_fn(|j| axes[j][idx[j]]);
+        let hi: [f64; N] = core::array::from_fn(|j| axes[j][idx[j] + 1]);
+        if (0..N).all(|j| lo[j].abs().max(hi[j].abs()) <= e0) {
+            continue; // the Taylor box, bounded above
+        }
+        let stored = |corner: usize| {
+            let mut i = 0;
+            for j in 0..N {
+                i += (idx[j] + ((corner >> j) & 1)) * stride[j];
+            }
+            corner_of(&vals[i], &point(&lo, &hi, corner))
+        };
+        let (ok, bound, _) = cell(&lo, &hi, &stored);
+        if ok.iter().all(|x| *x) {
+            continue;
+        }
+        stack.push((lo, hi, 0));
+        let mut leaves = 1usize;
+        while let Some((lo, hi, depth)) = stack.pop() {
+            let fresh = |corner: usize| {
+                let dq = point(&lo, &hi, corner);
+                corner_of(&vertex(&dq), &dq)
+            };
+            let (ok, bound, k) = if depth == 0 {
+                (ok, bound, cell(&lo, &hi, &stored).2)
+            } else {
+                cell(&lo, &hi, &fresh)
+            };
+            if ok.iter().all(|x| *x) {
+                continue;
+            }
+            if depth >= DEPTH || leaves >= LEAVES {
+                for r in 0..3 {
+                    if !ok[r] {
+                        out[r] = out[r].min(bound[r]);
+                    }
+                }
+                continue;
+            }
+            let mid = 0.5 * (lo[k] + hi[k]);
+            let mut hi1 = hi;
+            hi1[k] = mid;
+            let mut lo2 = lo;
+            lo2[k] = mid;
+            stack.push((lo, hi1, depth + 1));
+            stack.push((lo2, hi, depth + 1));
+            leaves += 1;
+        }
+    }
+    for r in 0..3 {
+        // every cell shows ratio >= target (or its own bound, above); a refuted condition
+        // reports its witness
+        out[r] = if target[r].is_finite() {
+            out[r].min(target[r])
+        } else {
+            found[r]
+        };
     }
     out
 }

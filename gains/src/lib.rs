@@ -79,5 +79,8 @@ pub(crate) mod testing {
         fn potential(&self, q: &Vector<1>) -> f64 {
             -self.0 * q[0].cos()
         }
+        fn potential_degrees(&self) -> Option<[u32; 1]> {
+            Some([1])
+        }
     }
 }

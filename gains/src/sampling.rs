@@ -515,3 +515,65 @@ mod refine_tests {
         let _ = p.gravity(&gg.at);
     }
 }
+
+#[cfg(test)]
+mod proven_dq_tests {
+    use super::*;
+    use crate::bounds::{paper_arm_without_coulomb, PlantGravity};
+    use crate::grid::{gravity_conditions, GridSpec};
+    use ofpid_core::RegulatorConfig;
+    use ofpid_plant::Plant;
+
+    /// On the arm's grid the (23)/(24) figures are proven lower bounds: no `dq` of a dense
+    /// random search (in the box, and at radii down to delta/100) gives a smaller ratio, and
+    /// they are within 2.5 % of the grid's own minimum.
+    #[test]
+    fn grid_figures_of_23_24_are_lower_bounds_between_the_points() {
+        let arm = paper_arm_without_coulomb();
+        let g = PlantGravity(&arm);
+        let cfg = RegulatorConfig::paper_kp150();
+        let sat = cfg.saturation().unwrap();
+        let half_kd = 0.5 * cfg.kd.max();
+        let c = gravity_conditions(&g, &sat, &cfg.setpoint, &cfg.kp, half_kd, GridSpec::COARSE);
+        assert!(c.proven && c.r23 > 0.0, "{c:?}");
+        for (proven, found) in [(c.r23, c.found[0]), (c.r23_half, c.found[1])] {
+            assert!(
+                proven <= found && proven >= found - 0.025 * found.abs(),
+                "{c:?}"
+            );
+        }
+        let (gd, ud) = (
+            g.0.gravity(&cfg.setpoint),
+            g.0.potential_energy(&cfg.setpoint),
+        );
+        let mut rng = rng(21, 6);
+        let mut dense = [f64::INFINITY; 3];
+        for i in 0..200_000 {
+            let t = if i % 2 == 0 {
+                1.0
+            } else {
+                10f64.powf(rng.gen_range(-4.0..0.0))
+            };
+            let dq = Vector::<2>::from_fn(|j, _| c.radius[j] * t * rng.gen_range(-1.0..1.0));
+            let s = dq.map(|x| sat.s(x));
+            let s2 = s.dot(&s);
+            if s2 == 0.0 {
+                continue;
+            }
+            let q = cfg.setpoint + dq;
+            let h0 = g.0.potential_energy(&q) - ud - dq.dot(&gd);
+            let quad: f64 = (0..2).map(|j| cfg.kp[j] * dq[j] * dq[j]).sum();
+            let lin: f64 = (0..2).map(|j| cfg.kp[j] * s[j] * dq[j]).sum();
+            dense[0] = dense[0].min((h0 + 0.25 * quad) / s2);
+            dense[1] = dense[1].min((h0 + 0.5 * quad) / s2);
+            dense[2] = dense[2].min((s.dot(&(g.0.gravity(&q) - gd)) + lin) / s2);
+        }
+        assert!(
+            c.r23 <= dense[0] && c.r23_half <= dense[1],
+            "{c:?} {dense:?}"
+        );
+        // (24) fails for these gains: its figure is the worst grid point, a real value
+        assert!(c.found[2] <= half_kd && c.r24 == c.found[2], "{c:?}");
+        assert!(dense[2] >= c.r24 - 1e-9 || dense[2] < half_kd, "{dense:?}");
+    }
+}
