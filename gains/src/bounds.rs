@@ -2,16 +2,21 @@
 //! (20)-(24) of the paper ([`crate::conditions`]), and gain design for a plant.
 //!
 //! Where the grid of `points^N` states is too large ([`Sampling`]: six joints), the bounds
-//! are the worst of random states instead, without margins: an estimate, labelled
+//! are the worst of random states instead, each refined by a local search from the worst few
+//! samples ([`crate::refine`]), without margins: an estimate, labelled
 //! ([`SampledBounds::basis`], [`RobotBounds::evidence`]), with the worst state of each.
 //!
-//! * `lambda_m(M)`, `lambda_M(M)`: eigenvalues of `M(q)` sampled on a grid over the torus
-//!   `[0, 2 pi)^N` (revolute joints: `M` is periodic), widened by a margin of 1.5 times the
-//!   largest change between neighbouring grid points times `sqrt(N)/2` (the farthest any `q`
-//!   is from a grid point, in grid steps), so the bounds hold between the points too.
+//! * `lambda_m(M)`, `lambda_M(M)`: eigenvalues of `M(q)` on a grid over the torus
+//!   `[0, 2 pi)^N` (revolute joints: `M` is periodic), widened by a proven margin: the
+//!   entries of `M` are trigonometric polynomials of known degree ([`Plant::trig_degrees`]),
+//!   so Bernstein's inequality bounds their second derivatives by their range, and
+//!   multilinear interpolation bounds every state between the grid points (see
+//!   [`sampled_bounds`]).
 //! * `C_M` with `|C(q, x)| <= C_M |x|`: `C` is linear in `x`, so per `q` the supremum over the
-//!   unit sphere is sampled (N = 2: 180 directions, plus 2 %) or bounded by
-//!   `sqrt(sum_k |C(q, e_k)|^2)` (any N, rigorous by Cauchy-Schwarz); then the same `q` margin.
+//!   unit sphere is bounded from 180 directions (N = 2, times `1/cos(pi/360)`) or by
+//!   `sqrt(sum_k |C(q, e_k)|^2)` (any N, Cauchy-Schwarz); then the same kind of margin.
+//! * `max_q |dG/dq(q)|_2` ([`GravityGradient`]): central differences of `G`, same grid or
+//!   samples, same margin argument with the degrees of `U`.
 //! * (23)/(24): a [`Plant`] is a [`GravityModel`] ([`PlantGravity`]); they are evaluated on a
 //!   grid of `dq` around `q_d` plus an analytic tail ([`crate::grid::gravity_conditions`]).
 //!

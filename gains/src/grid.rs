@@ -6,8 +6,10 @@
 //! estimated from random states ([`GravityEval::Sampled`]): the spread of `G` and `U` from
 //! states uniform on the torus, the ratios from every single-joint grid line plus random `dq`
 //! in the box (uniform, along random directions at geometrically spaced radii towards 0, and
-//! on random subsets of the grid's axis points). That is an estimate, not a certificate:
-//! [`GravityCheck::basis`] says which.
+//! on random subsets of the grid's axis points), the worst then refined by a local search
+//! ([`crate::refine`]). That is an estimate, not a certificate: [`GravityCheck::basis`] says
+//! which. On a grid, margins between the grid points (from derivative bounds, see
+//! `proven_lower_bounds`) make the figures proven lower bounds ([`GravityCheck::proven`]).
 //!
 //! Units: `q`, `dq` in rad, `G` in N m, `U` in J, gains in N m/rad.
 

@@ -43,7 +43,8 @@ pub use conditions::{
 pub use design::{design, settle_estimate, Binding, Design, DesignError, Wishes};
 pub use grid::{
     for_each_index, gravity_conditions, gravity_conditions_with, gravity_stats, gravity_stats_for,
-    gravity_stats_sampled, tail_radius, GravityCheck, GravityEval, GravityStats, GridSpec,
+    gravity_stats_sampled, tail_radius, GravityCheck, GravityEval, GravityProof, GravityStats,
+    GridSpec,
 };
 pub use lemma::{lemma1, Lemma1};
 pub use sampling::{Basis, Evidence, Sampling};

@@ -1,6 +1,7 @@
 //! How the robot bounds and the gravity figures are obtained for `N` joints: a grid over the
-//! torus where it is cheap (a certificate, up to the margins of [`crate::bounds`] and the
-//! analytic tail of [`crate::grid`]), else random states (an *estimate*, not a certificate).
+//! torus where it is cheap (a proof, with the margins of [`crate::bounds`] and of
+//! [`crate::grid`] between the grid points and its analytic tail), else random states refined
+//! by a local search ([`crate::refine`]): an *estimate*, not a certificate.
 //!
 //! A grid of `points` per joint costs `points^N` evaluations: fine for two joints at 181
 //! points, hopeless for six. Above [`Sampling::grid_limit`] evaluations the bounds are the
@@ -10,7 +11,7 @@
 //!
 //! The whole torus is sampled even when a URDF joint has position limits: the paper's bounds
 //! are over all `q`, and the torus is a superset of the reachable joint space, so the bounds
-//! are safe (if loose) for a limited robot.
+//! cover every state a limited robot can reach (if loosely).
 
 use ofpid_core::Vector;
 use rand::{Rng, SeedableRng};
@@ -18,13 +19,14 @@ use rand::{Rng, SeedableRng};
 /// What a bound rests on; every output labels it, since an estimate is not a certificate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Basis {
-    /// A grid over the torus with `points` per joint (and margins or an analytic tail): a
-    /// certified bound up to the resolution argument.
+    /// A grid over the torus with `points` per joint, with proven margins between the grid
+    /// points (and, for (23)/(24), the analytic tail): a certified bound.
     Grid {
         /// Grid points per joint over `[0, 2 pi)`.
         points: usize,
     },
-    /// The worst of `samples` random states (seed `seed`): an estimate, not a certificate.
+    /// The worst of `samples` random states (seed `seed`), refined by a local search: an
+    /// estimate, not a certificate.
     Sampled {
         /// Random states evaluated.
         samples: usize,

@@ -552,15 +552,15 @@ fn the_figures_of_docs_gains_md_are_what_the_commands_beside_them_print() {
         ("ofpid gains design --no-coulomb --out k155.toml", None),
         (
             "ofpid gains design --no-coulomb --settle 10 --out s10.toml",
-            Some("1784"),
+            Some("1780"),
         ),
         (
             "ofpid gains design --no-coulomb --settle 5 --out s5.toml",
-            Some("2226"),
+            Some("2223"),
         ),
         (
             "ofpid gains design --no-coulomb --settle 2 --out s2.toml",
-            Some("2573"),
+            Some("2571"),
         ),
     ];
     for (cmd, k1) in designs {

@@ -148,6 +148,13 @@ fn six_joint_check_and_design_are_labelled_estimates() {
     ));
     assert!(out.contains("): NOT CERTIFIED (estimate)"), "{out}");
     assert_eq!(out.matches("FAILS").count(), 0, "{out}");
+    // every row that rests on the random states says so; (21) involves the gains alone
+    for name in ["(20) ", "(22) ", "(23) ", "(23) with 1/2 ", "(24) "] {
+        let l = out.lines().find(|l| l.starts_with(name)).unwrap();
+        assert!(l.contains(" holds on 2000 samples (estimate) "), "{l}");
+    }
+    let l21 = out.lines().find(|l| l.starts_with("(21) ")).unwrap();
+    assert!(l21.contains(" holds ") && !l21.contains("samples"), "{l21}");
     // ... also with other random states, which the label names
     let out = stdout(&run_expecting(
         &[
@@ -377,4 +384,48 @@ fn one_joint_of_a_urdf_is_certified_on_its_grid() {
     );
     assert!(out.contains("(23) with 1/4): YES"), "{out}");
     assert!(!out.contains("estimate"), "{out}");
+}
+
+/// The UR5 example (issue 19): 2000 random `dq` alone see (23) hold; the local search from
+/// the worst of them finds it failing near `|dq| = 1.8 rad` (a dense search finds -0.95
+/// there), so `check` says FAILS. The gravity gradient is printed, labelled an estimate, with
+/// the state where it is largest (a Pinocchio dense search gives 62 N m/rad).
+#[test]
+fn ur5_example_check_finds_the_23_failure_and_prints_the_gravity_gradient() {
+    let dir = scratch_dir("gains-joints-ur5");
+    let cfg = root().join("examples/ur5.toml");
+    let out = stdout(&run_expecting(
+        &["gains", "check", "--config", cfg.to_str().unwrap()],
+        &dir,
+        1,
+    ));
+    let l23 = out.lines().find(|l| l.starts_with("(23) ")).unwrap();
+    assert!(l23.contains("FAILS"), "{l23}");
+    let a23: f64 = l23.split_whitespace().nth(1).unwrap().parse().unwrap();
+    assert!(a23 < -0.5, "{l23}");
+    let dq = bracket_after(l23, "worst at dq = [");
+    let norm = dq.iter().map(|x| x * x).sum::<f64>().sqrt();
+    assert!((1.5..2.1).contains(&norm), "{l23}");
+    let g = out
+        .lines()
+        .find(|l| l.trim_start().starts_with("|dG/dq|_2 = "))
+        .unwrap_or_else(|| panic!("{out}"));
+    assert!(g.contains("on 2000 samples, an estimate"), "{g}");
+    let v: f64 = g.split_whitespace().nth(2).unwrap().parse().unwrap();
+    assert!((v - 62.0).abs() < 3.0, "{g}");
+    assert_eq!(bracket_after(g, "at q = [").len(), 6, "{g}");
+    assert!(!out.contains("safe"), "{out}");
+
+    // the paper's arm: proven bounds, plain verdicts, the gradient as a bound
+    let out = stdout(&run_expecting(
+        &["gains", "check", "--preset", "paper"],
+        &dir,
+        1,
+    ));
+    let g = out
+        .lines()
+        .find(|l| l.trim_start().starts_with("|dG/dq|_2 <= "))
+        .unwrap_or_else(|| panic!("{out}"));
+    assert!(g.contains("plus the proven margin"), "{g}");
+    assert!(!out.contains("samples"), "{out}");
 }
