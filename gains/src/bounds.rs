@@ -310,7 +310,8 @@ fn grid_bounds<P: Plant<N>, const N: usize>(
     let grad_bound = grad_vertex / (1.0 - 2.0 * a_u);
     Some(SampledBounds {
         bounds: RobotBounds {
-            mass_min: mass_min_sampled - mass_margin,
+            // M is positive definite: a margin wider than the smallest eigenvalue proves 0 only
+            mass_min: (mass_min_sampled - mass_margin).max(0.0),
             mass_max: mass_max_sampled + mass_margin,
             coriolis: coriolis_sampled + coriolis_margin,
             viscous: plant.viscous_friction(),

@@ -79,13 +79,15 @@ pub struct RobotBounds<const N: usize> {
 }
 
 impl<const N: usize> RobotBounds<N> {
-    /// Checks that every bound is finite, `0 < mass_min <= mass_max`, `coriolis >= 0`, `D >= 0`.
+    /// Checks that every bound is finite, `0 <= mass_min <= mass_max`, `coriolis >= 0`, `D >= 0`.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        if !(self.mass_min.is_finite() && self.mass_min > 0.0) {
+        // 0 is allowed: a grid too coarse to prove a positive lower bound proves only M >= 0
+        // (no condition uses lambda_m(M))
+        if !(self.mass_min.is_finite() && self.mass_min >= 0.0) {
             return Err(crate::scalar_error(
                 "mass_min",
                 self.mass_min,
-                "must be finite and > 0",
+                "must be finite and >= 0",
             ));
         }
         if !(self.mass_max.is_finite() && self.mass_max >= self.mass_min) {

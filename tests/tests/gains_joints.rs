@@ -225,7 +225,7 @@ fn spatial4_names_its_limits_and_an_undamped_joint() {
     ));
     assert!(
         out.contains(
-            "robot bounds (certified grid bound: 16^4 grid over the torus, margins included)"
+            "robot bounds (certified grid bound: 16^4 grid over the torus, proven margins included)"
         ),
         "{out}"
     );
@@ -292,11 +292,13 @@ fn the_arm_as_a_urdf_is_certified_on_the_grid_like_the_arm() {
         0,
     ));
     assert!(
-        urdf_out.contains("robot bounds (181x181 grid over the torus, margins included):"),
+        urdf_out.contains("robot bounds (181x181 grid over the torus, proven margins included):"),
         "{urdf_out}"
     );
     assert!(urdf_out.contains("): YES"), "{urdf_out}");
-    // every row of the table: the same two sides to the printed precision (a few digits)
+    // every row of the table: the same two sides to a few digits (a URDF chain states the
+    // general degree 2 of M in q2 where the arm's closed form has 1, so its margins are a
+    // little wider: lambda_M(M) 2.53397 against 2.53341)
     for name in ["(20) ", "(21) ", "(22) ", "(23) ", "(24) "] {
         let row = |out: &str| -> Vec<f64> {
             let l = out.lines().find(|l| l.starts_with(name)).unwrap();
@@ -309,7 +311,7 @@ fn the_arm_as_a_urdf_is_certified_on_the_grid_like_the_arm() {
         let (a, b) = (row(&arm), row(&urdf_out));
         for (x, y) in a.iter().zip(&b) {
             assert!(
-                (x - y).abs() <= 1e-4 * x.abs().max(1.0),
+                (x - y).abs() <= 1e-3 * x.abs().max(1.0),
                 "{name}: {a:?} vs {b:?}"
             );
         }
