@@ -11,6 +11,11 @@
 //! * [`mod@design`]: the gain designer, which returns certified gains or a typed [`DesignError`].
 //! * [`bounds`]: the robot bounds sampled from an [`ofpid_plant::Plant`], and checking and
 //!   designing for a plant (with a simulated settling-time target).
+//! * [`sampled`]: the loop as it runs, sampled at `T` with the torque held: the discrete
+//!   closed loop linearised at `q_d` (and frozen along the move), its spectral radius and the
+//!   largest stable sample period. The paper's conditions are for continuous time.
+//! * [`period`]: gains for the `T` they will run at: the designer inside a bounded search
+//!   that also asks the sampled-data loop and a simulation of the move with the torque limits.
 //! * [`sampling`]: grid or random states for `N` joints, and the label every output carries
 //!   ([`Basis`], [`Evidence`]): a sampled estimate is not a certificate.
 //! * [`studies`]: the Monte Carlo of global convergence (on all cores, reproducible per-run
@@ -26,6 +31,8 @@ pub mod conditions;
 pub mod design;
 pub mod grid;
 pub mod lemma;
+pub mod period;
+pub mod sampled;
 pub mod sampling;
 pub mod shards;
 pub mod studies;
@@ -44,6 +51,10 @@ pub use grid::{
     gravity_stats_sampled, tail_radius, GravityCheck, GravityEval, GravityStats, GridSpec,
 };
 pub use lemma::{lemma1, Lemma1};
+pub use sampled::{
+    analyse as analyse_sampled, largest_stable_period, LargestPeriod, Linearisation,
+    SampledAnalysis, SampledError, SampledPoint, Where,
+};
 pub use sampling::{Basis, Evidence, Sampling};
 pub use studies::{
     convergence_run, monte_carlo, monte_carlo_runs, run_initial_state, run_seed, tradeoff,
