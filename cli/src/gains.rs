@@ -32,12 +32,14 @@
 //! value (e.g. `--settle -1`) exits 2 with a sentence, as for every `ofpid` command.
 
 use crate::preset::Preset;
+use crate::sampled;
 use crate::simulate::{parse_qd, Positions};
 use crate::source::ConfigArgs;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ofpid_core::{RegulatorConfig, Vector};
+use ofpid_gains::period::{self, Candidate, Deployment, PeriodDesignError};
 use ofpid_gains::shards::{self, Part, Shard};
 use ofpid_gains::{
     bounds, studies, Basis, Binding, Condition, Conditions, Design, Evidence, GravityEval,
@@ -47,7 +49,7 @@ use ofpid_plant::{ArmParams, TwoLinkArm};
 use ofpid_setup::{Config, RobotPlant, Setup};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::io::{BufReader, Write};
+use std::io::{BufReader, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -74,6 +76,29 @@ enum GainsCommand {
     Merge(MergeArgs),
     /// Certified gains for a range of stiffnesses: simulated settling time against peak torque.
     Tradeoff(TradeoffArgs),
+    /// The loop as it runs: stability sampled at T (linearised, local) and the largest stable T.
+    #[command(after_help = SAMPLED_EXIT)]
+    Sampled(SampledArgs),
+}
+
+/// `ofpid gains sampled --help`: what it computes and the exit statuses.
+const SAMPLED_EXIT: &str =
+    "The regulator as implemented (its discretisation, the dirty-derivative \
+filter and the saturated integral at T), the torque held over each period (and delayed by the \
+bus's sample where [can] is configured), the robot linearised at q_d (M, dG/dq, D; Coulomb \
+friction left out) and, frozen, at the start and the quarter points of the move. Prints the \
+discrete closed loop's spectral radius per configuration and the largest stable T (scan and \
+bisection). This is local: small errors decay at this T; it proves nothing about large ones.\n\n\
+Exit status: 0 if stable at T everywhere analysed (and G(q_d) within the torque limits), 1 if \
+not, 2 on an error.";
+
+#[derive(Debug, Args)]
+struct SampledArgs {
+    #[command(flatten)]
+    source: Source,
+    /// Print the analysis as JSON (every figure at full precision, the linearisations too).
+    #[arg(long)]
+    json: bool,
 }
 
 /// `ofpid gains check --help`: the exit statuses, like `cmp` and `diff`.
@@ -239,6 +264,32 @@ struct CheckArgs {
     points: usize,
     #[command(flatten)]
     sampling: SamplingArgs,
+    /// Seeded random starts (besides the configured one) simulated at T with the torque
+    /// limits on, for the configured duration each (seed --seed); 0 for the configured start
+    /// only.
+    #[arg(long, value_name = "N", default_value_t = 4, value_parser = parse_starts, allow_hyphen_values = true)]
+    starts: usize,
+}
+
+/// Random starts of the nonlinear check: at most this many (each a whole simulated run).
+const MAX_STARTS: usize = 1000;
+
+fn parse_period_margin(s: &str) -> Result<f64, String> {
+    let x = parse_number(s)?;
+    if x.is_finite() && (1.0..=1000.0).contains(&x) {
+        Ok(x)
+    } else {
+        Err(format!("must be a number from 1 to 1000, got {s}"))
+    }
+}
+
+fn parse_starts(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n <= MAX_STARTS => Ok(n),
+        _ => Err(format!(
+            "must be a whole number from 0 to {MAX_STARTS}, got {s}"
+        )),
+    }
 }
 
 #[derive(Debug, Args)]
@@ -255,11 +306,15 @@ struct DesignArgs {
     /// joint, as in the paper].
     #[arg(long, value_name = "K1,K2,...", value_parser = parse_values, allow_hyphen_values = true)]
     stiffness: Option<Values>,
-    /// Torque limits per joint [N m], one per joint: the stiffness is capped so that the
-    /// nominal move's first torque stays within them (the proof assumes no clamping, so none
-    /// is configured).
+    /// Torque limits per joint [N m], one per joint, besides the configuration's own (the
+    /// tighter of each applies): the designed gains never need more on the configured move
+    /// (checked by simulation), and the limits are written into the designed configuration.
     #[arg(long, value_name = "T1,T2,...", value_parser = parse_values, allow_hyphen_values = true)]
     torque_limit: Option<Values>,
+    /// The largest stable sample period of the designed gains must be at least this many
+    /// times the configured T [1], >= 1.
+    #[arg(long, value_name = "F", default_value_t = 1.25, value_parser = parse_period_margin, allow_hyphen_values = true)]
+    period_margin: f64,
     /// Damping ratio of the fast mode [1].
     #[arg(long, value_name = "ZETA", default_value_t = 1.0, value_parser = parse_positive, allow_hyphen_values = true)]
     damping: f64,
@@ -484,7 +539,32 @@ pub fn run(args: &GainsArgs) -> anyhow::Result<ExitCode> {
         GainsCommand::Montecarlo(a) => montecarlo(a).map(|()| ExitCode::SUCCESS),
         GainsCommand::Merge(a) => merge(a).map(|()| ExitCode::SUCCESS),
         GainsCommand::Tradeoff(a) => tradeoff(a).map(|()| ExitCode::SUCCESS),
+        GainsCommand::Sampled(a) => Ok(match sampled_cmd(a) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::from(1),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(2)
+            }
+        }),
     }
+}
+
+/// `ofpid gains sampled`: whether the loop is stable at T.
+fn sampled_cmd(a: &SampledArgs) -> anyhow::Result<bool> {
+    let n = a.source.joints()?;
+    ofpid_setup::dispatch_joints!(n, sampled_joints(a), bad_joints(n))
+}
+
+fn sampled_joints<const N: usize>(a: &SampledArgs) -> anyhow::Result<bool> {
+    let setup = a.source.load::<N>()?;
+    let analysis = sampled::analysis(&setup, setup.controller())?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&analysis)?);
+    } else {
+        print!("{}", sampled::fmt_analysis(&analysis));
+    }
+    Ok(analysis.stable())
 }
 
 fn arm_of(params: &ArmParams) -> anyhow::Result<TwoLinkArm> {
@@ -688,7 +768,7 @@ fn table<const N: usize>(
     };
     let _ = writeln!(
         s,
-        "certified (primary reading: (22) factor 4, (23) with 1/4): {word}"
+        "continuous-time conditions (primary reading: (22) factor 4, (23) with 1/4): {word}"
     );
     s
 }
@@ -736,10 +816,6 @@ fn check_joints<const N: usize>(a: &CheckArgs) -> anyhow::Result<Verdict> {
     if k.torque_limit.is_some() || cfg.actuator.torque_limit.is_some() {
         println!("note: the proof assumes no torque clamping; the configured torque limit is not covered");
     }
-    println!(
-        "note: the proof is in continuous time; sampling at T = {} s is not covered",
-        k.sample_period
-    );
     if !b.basis.is_certificate() {
         println!(
             "note: {N} joints at --points {p} would be {p}^{N} states, too many for a grid over the torus: the bounds of M and C are the worst of random states, an estimate (more --samples tighten it)",
@@ -756,7 +832,38 @@ fn check_joints<const N: usize>(a: &CheckArgs) -> anyhow::Result<Verdict> {
             "note: an estimate is not a certificate: the verdict is NO or NOT CERTIFIED, never YES"
         );
     }
-    Ok(Verdict::of(&c))
+    // the loop as it runs: sampled at T, torque held, the bus's delay, the torque limits
+    let analysis = sampled::analysis(&setup, k)?;
+    print!("{}", sampled::fmt_analysis(&analysis));
+    let runs = sampled::runs(&setup, k, a.starts, a.sampling.seed)?;
+    print!(
+        "{}",
+        sampled::fmt_runs(&runs, setup.simulation().duration, a.sampling.seed)
+    );
+    let diverged = runs.iter().any(|r| r.diverged());
+    let verdict = match Verdict::of(&c) {
+        _ if !analysis.stable() || diverged => Verdict::Fails,
+        v => v,
+    };
+    let why = match (analysis.stable(), diverged) {
+        (false, _) => format!(
+            " (the sampled-data loop is unstable at T = {} s; largest stable T {})",
+            k.sample_period,
+            sampled::period(&analysis.largest_period())
+        ),
+        (true, true) => " (a simulated run diverges)".to_string(),
+        _ => String::new(),
+    };
+    let word = match verdict {
+        Verdict::Certified => "YES: the continuous-time conditions hold on certified bounds, and the loop sampled at T is locally stable".to_string(),
+        Verdict::Estimate => "NOT CERTIFIED (estimate)".to_string(),
+        Verdict::Fails => format!("NO{why}"),
+    };
+    println!(
+        "note: the paper's conditions (20)-(24) are for the continuous-time loop; the sampled-data figures above are local (linearised), the simulations are evidence, not proof"
+    );
+    println!("certified at T = {} s: {word}", k.sample_period);
+    Ok(verdict)
 }
 
 fn binding(b: &Binding) -> String {
@@ -770,10 +877,11 @@ fn binding(b: &Binding) -> String {
 /// The designed configuration as commented TOML; `basis` is what the robot bounds rest on.
 fn design_toml<const N: usize>(
     base: &Config<N>,
-    d: &Design<N>,
+    chosen: &Candidate<N>,
     basis: &Basis,
-    simulated: Option<(f64, Vector<N>)>,
+    limit: Option<Vector<N>>,
 ) -> String {
+    let d = &chosen.design;
     let c = &d.config;
     let mut out = String::new();
     let qd = list(c.setpoint.as_slice(), Some(4));
@@ -850,11 +958,45 @@ fn design_toml<const N: usize>(
         "# estimated settling to 0.01 rad: {}",
         settle.join(", ")
     );
-    if let Some((settle, peak)) = simulated {
+    let a = &chosen.analysis;
+    let p = a.worst();
+    let _ = writeln!(
+        out,
+        "# Sampled at T = {} s as it runs (local, linearised at q_d and frozen along the move): stable, spectral radius",
+        c.sample_period
+    );
+    let _ = writeln!(
+        out,
+        "# {:.8} at worst; the largest stable T is {}.",
+        p.radius,
+        sampled::period(&a.largest_period())
+    );
+    if let Some(r) = &chosen.run {
+        let what = match &r.outcome {
+            ofpid_gains::sampled::RunOutcome::Settled { at } => {
+                format!("settles to 0.01 rad in {at:.2} s")
+            }
+            ofpid_gains::sampled::RunOutcome::Unsettled { final_error } => format!(
+                "stays bounded, {final_error:.4} rad from q_d at the end of the {} s run",
+                r.samples as f64 * c.sample_period
+            ),
+            _ => "diverges".to_string(),
+        };
         let _ = writeln!(
             out,
-            "# simulated nominal move on [plant] as configured: settles to 0.01 rad in {settle:.2} s, peak torque {} N m",
-            list(peak.as_slice(), Some(0))
+            "# Simulated move from [simulation] initial_q at T{}: {what}, peak torque [{}] N m.",
+            if limit.is_some() {
+                " with the torque limits on"
+            } else {
+                ""
+            },
+            list(r.peak_torque.as_slice(), Some(1))
+        );
+    }
+    if limit.is_some() {
+        let _ = writeln!(
+            out,
+            "# [controller] torque_limit: the loop's limits, never reached on that move (the proof assumes no clamping)."
         );
     }
     for row in d.conditions.rows() {
@@ -876,6 +1018,8 @@ fn design_toml<const N: usize>(
     }
     let mut cfg = base.clone();
     cfg.controller = *c;
+    // T, the torque limits and every other setting of the input are kept
+    cfg.controller.torque_limit = limit.or(base.controller.torque_limit);
     let est = d.settle_estimate.max();
     if est.is_finite() {
         cfg.simulation.duration = cfg.simulation.duration.max((3.0 * est).ceil());
@@ -903,69 +1047,123 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
     let base = setup.config();
     let plant = setup.plant();
     let mut w = wishes_of(base);
-    w.torque_limit = match &a.torque_limit {
+    let wished_limit = match &a.torque_limit {
         Some(t) => Some(t.joints::<N>("--torque-limit")?),
         None => None,
     };
+    w.torque_limit = wished_limit;
     w.damping_ratio = a.damping;
     w.lambda_fraction = a.lambda_fraction;
     let sampling = a.sampling.sampling(91);
     let basis = sampling.basis::<N>();
-    let (text, evidence) = if let Some(settle) = a.settle {
-        let spinner = ProgressBar::new_spinner();
-        spinner.set_message("designing: grid search for Kp, simulating the nominal move");
-        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
-        let r = bounds::design_for_settling(plant, &w, settle, &base.simulation, sampling);
-        spinner.finish_and_clear();
-        let r = r.context("design")?;
-        let m = &r.sim.metrics;
-        let sim = r.settle.map(|t| (t, m.peak_torque));
-        if !matches!(r.settle, Some(t) if t <= settle) {
-            let got = r.settle.map_or_else(
-                || {
-                    format!(
-                        "does not settle to 0.01 rad within the simulated {} s",
-                        r.sim.trace.samples.last().map_or(0.0, |x| x.t)
-                    )
-                },
-                |t| format!("settles to 0.01 rad in {t:.2} s"),
-            );
-            let why = if r.design.stiffness_by.contains(&Binding::TorqueLimit) {
-                "; the torque limit caps the stiffness (see `ofpid gains tradeoff`)"
-            } else if base.plant.coulomb {
-                "; the robot has Coulomb friction, which the designer's estimate leaves out \
-(--no-coulomb for the model of the proof, or ask for a shorter --settle)"
-            } else {
-                ""
-            };
-            let certified = if r.design.conditions.certified() {
-                "The gains are certified all the same."
-            } else {
-                "The gains rest on sampled bounds (an estimate) all the same."
-            };
-            eprintln!(
-                "warning: --settle {settle} missed: the simulated nominal move {got}{why}. {certified}"
-            );
-        }
-        (
-            design_toml(base, &r.design, &basis, sim),
-            r.design.conditions.evidence,
-        )
-    } else {
+    // the loop runs with the tighter of the configured and the wished torque limits
+    let limit = ofpid_gains::sampled::tighter_limit(
+        sampled::torque_limit(&setup, &base.controller),
+        wished_limit,
+    );
+    if let Some(l) = limit {
+        // the designer caps the stiffness by the move's first torque against these too
+        w.torque_limit = Some(l);
+    }
+    if a.settle.is_none() {
         w.stiffness = Some(match &a.stiffness {
             Some(k) => k.joints::<N>("--stiffness")?,
             None => Vector::<N>::repeat(155.0),
         });
-        let (_, d) = bounds::design_plant(plant, &w, sampling).context("design")?;
-        (design_toml(base, &d, &basis, None), d.conditions.evidence)
+    }
+    let deployment = Deployment {
+        torque_limit: limit,
+        period_margin: a.period_margin,
+        settle: a.settle,
     };
+    let progress = if std::io::stderr().is_terminal() {
+        let bar = ProgressBar::new(period::MAX_CANDIDATES as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "designing for T: candidate {pos}/{len} {wide_bar} {elapsed}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let b = bounds::sampled_bounds(plant, sampling);
+    let g = bounds::PlantGravity(plant);
+    let mut settings = *setup.simulation();
+    if let Some(t) = a.settle {
+        settings.duration = settings.duration.max(3.0 * t);
+    }
+    let duration = settings.duration;
+    let start = setup.simulation().initial_q;
+    let delay = setup.actuator().delay_samples;
+    let mut design_one = |w: &Wishes<N>| -> Result<Design<N>, ofpid_gains::DesignError> {
+        let mut w = *w;
+        w.joint_inertia = b.joint_inertia;
+        w.sampling = sampling;
+        match w.settle {
+            // the settling target: the estimate tightened by simulating the nominal move
+            Some(t) => {
+                bounds::design_for_settling(plant, &w, t, &settings, sampling).map(|r| r.design)
+            }
+            None => ofpid_gains::design(&b.bounds, &g, &w),
+        }
+    };
+    let mut analyse =
+        |c: &RegulatorConfig<N>| ofpid_gains::sampled::analyse(plant, c, &start, delay, limit);
+    let mut simulate = |c: &RegulatorConfig<N>| match sampled::runs_for(&setup, c, 0, 1, duration) {
+        Ok(mut r) => r.remove(0),
+        Err(e) => ofpid_gains::sampled::SimulatedRun {
+            start,
+            outcome: ofpid_gains::sampled::RunOutcome::Failed {
+                reason: format!("{e:#}"),
+            },
+            peak_torque: Vector::zeros(),
+            clamped_samples: 0,
+            samples: 0,
+        },
+    };
+    let result = period::design_for_period(
+        &w,
+        &deployment,
+        &mut design_one,
+        &mut analyse,
+        &mut simulate,
+        &mut |i, _| progress.set_position(i as u64),
+    );
+    progress.finish_and_clear();
+    let chosen = match result {
+        Ok(pd) => pd.chosen,
+        Err(PeriodDesignError::Missed {
+            missed,
+            best,
+            tried,
+        }) => {
+            let mut msg = format!(
+                "cannot meet {} at T = {} s ({tried} candidate designs tried)",
+                missed.words(),
+                base.controller.sample_period
+            );
+            if let Some(c) = best.as_ref() {
+                let _ = write!(msg, "; the best found:\n{}", candidate_words(c, limit));
+            }
+            bail!(msg);
+        }
+        Err(e) => return Err(anyhow::Error::new(e).context("design")),
+    };
+    let text = design_toml(base, &chosen, &basis, limit);
     match &a.out {
         Some(p) => {
-            std::fs::write(p, &text).with_context(|| format!("{}: cannot write", p.display()))?
+            let mut o = crate::output::Output::create(&crate::output::Target::File(p.clone()))?;
+            if let Err(e) = o.writer().write_all(text.as_bytes()) {
+                return Err(o.write_error(&e));
+            }
+            o.commit()?;
+            eprintln!("ofpid gains design: wrote {}", p.display());
         }
         None => print!("{text}"),
     }
-    Ok(if evidence == Evidence::Estimate {
+    Ok(if chosen.design.conditions.evidence == Evidence::Estimate {
         eprintln!(
             "note: NOT CERTIFIED (estimate): {N} joints are too many for a grid over the torus; the gains meet the conditions at every sampled state ({}), which is no proof (exit status 3)",
             basis.label()
@@ -974,6 +1172,30 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::SUCCESS
     })
+}
+
+/// A candidate of the period design in words (for the message when none passes).
+fn candidate_words<const N: usize>(c: &Candidate<N>, limit: Option<Vector<N>>) -> String {
+    let k = &c.design.config;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "  Kp = [{}], Ki = [{}], Kd = [{}], A = B = [{}] (stiffness x {}, damping ratio x {})",
+        list(k.kp.as_slice(), Some(3)),
+        list(k.ki.as_slice(), Some(3)),
+        list(k.kd.as_slice(), Some(3)),
+        list(k.a.as_slice(), Some(1)),
+        c.softening.0,
+        c.softening.1
+    );
+    s.push_str(&sampled::fmt_analysis(&c.analysis));
+    if let Some(r) = &c.run {
+        s.push_str(&sampled::fmt_runs(std::slice::from_ref(r), f64::NAN, 0));
+    }
+    if let Some(l) = limit {
+        let _ = writeln!(s, "  torque limits [{}] N m", list(l.as_slice(), Some(1)));
+    }
+    s.trim_end().to_string()
 }
 
 /// What a Monte Carlo study runs, as its JSON-lines parts record it: two parts merge only if

@@ -7,6 +7,7 @@ mod output;
 mod plot;
 mod plot_csv;
 mod preset;
+mod sampled;
 mod simulate;
 mod source;
 mod virtual_drive;

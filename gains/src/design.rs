@@ -43,6 +43,9 @@ pub struct Wishes<const N: usize> {
     pub lambda_fraction: f64,
     /// Safety factor on the smallest `Kp` that (23)/(24) accept (`>= 1`).
     pub kp_margin: f64,
+    /// Which joints take their `Kp` down to their own minimum first (the slack of (23)/(24)
+    /// goes to them): the joint order, or the lightest joints first ([`KpOrder`]).
+    pub kp_order: KpOrder,
     /// Saturated function `(alpha, beta, delta)`.
     pub saturation: (f64, f64, f64),
     /// Grid or random states for (23)/(24) ([`GravityEval::for_joints`]): a grid for two
@@ -67,8 +70,22 @@ impl<const N: usize> Wishes<N> {
             kp_margin: 1.2,
             saturation: (0.7, 1.0, 0.01),
             sampling: Sampling::default(),
+            kp_order: KpOrder::JointOrder,
         }
     }
+}
+
+/// The order in which the designer lowers each joint's `Kp` from the common scale to its own
+/// minimum. (23)/(24) couple the joints: what one joint gives up, the next may need, so the
+/// first joints lowered end lowest. A light joint (a wrist) with a high `Kp` is the first to
+/// go unstable when the loop is sampled, so a design for `T` lowers the lightest first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum KpOrder {
+    /// Joint 1 first, then joint 2, ...
+    #[default]
+    JointOrder,
+    /// By ascending joint inertia (`Wishes::joint_inertia`).
+    LightestFirst,
 }
 
 /// Which condition or wish set a designed parameter.
@@ -381,7 +398,11 @@ pub fn design<const N: usize>(
         // Common scale first, then each joint down to its own minimum with the others at
         // their final (margin-inflated) values, so every joint keeps the margin.
         let mut kpn = ones * (mu.max(1e-6) * wishes.kp_margin);
-        for j in 0..N {
+        let mut order: [usize; N] = core::array::from_fn(|j| j);
+        if wishes.kp_order == KpOrder::LightestFirst {
+            order.sort_by(|&a, &b| m[a].total_cmp(&m[b]));
+        }
+        for j in order {
             let mut base = kpn;
             base[j] = 0.0;
             let mut e = Vector::<N>::zeros();

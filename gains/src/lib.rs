@@ -45,7 +45,7 @@ pub use conditions::{
     c0, check, lipschitz_in_s, Condition, Conditions, Gravity, GravityBounds, GravityModel,
     RobotBounds, MAX_JOINTS,
 };
-pub use design::{design, settle_estimate, Binding, Design, DesignError, Wishes};
+pub use design::{design, settle_estimate, Binding, Design, DesignError, KpOrder, Wishes};
 pub use grid::{
     for_each_index, gravity_conditions, gravity_conditions_with, gravity_stats, gravity_stats_for,
     gravity_stats_sampled, tail_radius, GravityCheck, GravityEval, GravityStats, GridSpec,

@@ -16,7 +16,7 @@
 //! [`MAX_CANDIDATES`] designs are tried. When none passes, the error says which requirement
 //! failed and carries the best candidate found.
 
-use crate::design::{Design, DesignError, Wishes};
+use crate::design::{Design, DesignError, KpOrder, Wishes};
 use crate::sampled::{LargestPeriod, SampledAnalysis, SampledError, SimulatedRun};
 use ofpid_core::RegulatorConfig;
 use ofpid_plant::Vector;
@@ -26,18 +26,33 @@ use ofpid_plant::Vector;
 pub struct Deployment<const N: usize> {
     /// The torque limits the loop runs with (N m); written into the designed configuration.
     pub torque_limit: Option<Vector<N>>,
-    /// The largest stable period must be at least this many times `T` (`>= 1`; 2 by default).
+    /// The largest stable period must be at least this many times `T` (`>= 1`).
     pub period_margin: f64,
     /// A settling-time target to 0.01 rad for the simulated move (s).
     pub settle: Option<f64>,
 }
 
-/// The scales of the wished stiffness tried, in order.
-const STIFFNESS_SCALES: [f64; 8] = [1.0, 0.7, 0.5, 0.35, 0.25, 0.15, 0.08, 0.04];
-/// The factors of the wished damping ratio tried, in order.
-const DAMPING_FACTORS: [f64; 4] = [1.0, 0.6, 0.35, 0.2];
+/// The candidates, in order: (stiffness scale, damping-ratio factor, Kp order). The wished
+/// design first, then the wrists' `Kp` lowered first, then a smaller `Kd` everywhere (it sets
+/// the `Kp` that (24) asks of every joint), then a softer stiffness.
+const CANDIDATES: [(f64, f64, KpOrder); 14] = [
+    (1.0, 1.0, KpOrder::JointOrder),
+    (1.0, 1.0, KpOrder::LightestFirst),
+    (1.0, 0.6, KpOrder::LightestFirst),
+    (1.0, 0.35, KpOrder::LightestFirst),
+    (1.0, 0.2, KpOrder::LightestFirst),
+    (1.0, 0.1, KpOrder::LightestFirst),
+    (0.5, 1.0, KpOrder::LightestFirst),
+    (0.5, 0.35, KpOrder::LightestFirst),
+    (0.5, 0.1, KpOrder::LightestFirst),
+    (0.25, 0.6, KpOrder::LightestFirst),
+    (0.25, 0.2, KpOrder::LightestFirst),
+    (0.1, 0.35, KpOrder::LightestFirst),
+    (0.1, 0.1, KpOrder::LightestFirst),
+    (0.05, 0.1, KpOrder::LightestFirst),
+];
 /// Designs tried at most.
-pub const MAX_CANDIDATES: usize = STIFFNESS_SCALES.len() * DAMPING_FACTORS.len();
+pub const MAX_CANDIDATES: usize = CANDIDATES.len();
 
 /// What a candidate missed, in the order they are checked.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -95,10 +110,10 @@ pub struct PeriodDesign<const N: usize> {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PeriodDesignError<const N: usize> {
     /// The continuous-time designer refused (e.g. an undamped joint).
-    #[error("{0}")]
+    #[error(transparent)]
     Design(#[from] DesignError),
     /// The sampled-data model could not be evaluated.
-    #[error("{0}")]
+    #[error(transparent)]
     Sampled(#[from] SampledError),
     /// No candidate met every requirement; `best` came closest (it misses `missed`).
     #[error("no gains found that meet {}: {tried} candidate designs tried", .missed.words())]
@@ -132,11 +147,12 @@ pub fn design_for_period<const N: usize>(
     let mut first_error: Option<DesignError> = None;
     // the stiffness the unsoftened design arrives at, scaled for the softer candidates
     let mut base_stiffness: Option<Vector<N>> = wishes.stiffness;
-    for &zf in &DAMPING_FACTORS {
-        for &ks in &STIFFNESS_SCALES {
+    for &(ks, zf, order) in &CANDIDATES {
+        {
             progress(tried, MAX_CANDIDATES);
             let mut w = *wishes;
             w.damping_ratio = wishes.damping_ratio * zf;
+            w.kp_order = order;
             if ks < 1.0 {
                 match base_stiffness {
                     Some(k) => {

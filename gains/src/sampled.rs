@@ -241,13 +241,66 @@ pub fn continuous_abscissa<const N: usize>(
         m[(2 * N + i, i)] = -cfg.a[i] * cfg.b[i];
         m[(3 * N + i, i)] = cfg.lambda * slope;
     }
-    let ev = eigenvalues(&m)?;
-    Ok(ev.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max))
+    match eigenvalues(&m) {
+        Ok(ev) => Ok(ev.iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max)),
+        // the abscissa is the log of the radius of exp(m) (over a unit of time)
+        Err(_) => Ok(gelfand_radius(&m.exp())?.ln()),
+    }
 }
 
+/// `D^-1 m D` with `D` diagonal powers of 2 that even out the row and column norms
+/// (Parlett-Reinsch balancing, as LAPACK's gebal): the same eigenvalues, computed more
+/// reliably for a loop whose states differ by orders of magnitude (rad against N m).
+fn balanced(m: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut a = m.clone();
+    let n = a.nrows();
+    for _sweep in 0..100 {
+        let mut done = true;
+        for i in 0..n {
+            let (mut c, mut r) = (0.0f64, 0.0f64);
+            for j in 0..n {
+                if j != i {
+                    c += a[(j, i)].abs();
+                    r += a[(i, j)].abs();
+                }
+            }
+            if c == 0.0 || r == 0.0 {
+                continue;
+            }
+            let total = c + r;
+            let mut f = 1.0;
+            while c < r / 2.0 {
+                c *= 2.0;
+                r /= 2.0;
+                f *= 2.0;
+            }
+            while c >= r * 2.0 {
+                c /= 2.0;
+                r *= 2.0;
+                f /= 2.0;
+            }
+            if c + r < 0.95 * total {
+                done = false;
+                for j in 0..n {
+                    a[(i, j)] /= f;
+                    a[(j, i)] *= f;
+                }
+            }
+        }
+        if done {
+            break;
+        }
+    }
+    a
+}
+
+/// Iterations of the Schur decomposition before the fallback (it converges in a few dozen
+/// per eigenvalue when it does).
+const SCHUR_ITERATIONS: usize = 3_000;
+
 fn eigenvalues(m: &DMatrix<f64>) -> Result<Vec<Complex<f64>>, SampledError> {
-    let schur =
-        nalgebra::linalg::Schur::try_new(m.clone(), 1e-15, 10_000).ok_or(SampledError::Eigen)?;
+    let schur = nalgebra::linalg::Schur::try_new(balanced(m), f64::EPSILON, SCHUR_ITERATIONS)
+        .ok_or(SampledError::Eigen)?;
     let ev = schur.complex_eigenvalues();
     if ev.iter().all(|z| z.re.is_finite() && z.im.is_finite()) {
         Ok(ev.iter().copied().collect())
@@ -256,9 +309,39 @@ fn eigenvalues(m: &DMatrix<f64>) -> Result<Vec<Complex<f64>>, SampledError> {
     }
 }
 
+/// The spectral radius as the limit of `|m^k|^(1/k)` (Gelfand), by 40 squarings, each
+/// normalised: the fallback when the eigenvalue iteration does not converge.
+fn gelfand_radius(m: &DMatrix<f64>) -> Result<f64, SampledError> {
+    let mut a = balanced(m);
+    // ln |m^(2^k)| / 2^k accumulates as the norms of the rescaled squares
+    let mut log_radius = 0.0f64;
+    let mut weight = 1.0f64;
+    for _ in 0..40 {
+        let norm = a.norm();
+        if !norm.is_finite() {
+            return Err(SampledError::Eigen);
+        }
+        if norm == 0.0 {
+            return Ok(0.0);
+        }
+        a /= norm;
+        log_radius += weight * norm.ln();
+        a = &a * &a;
+        weight /= 2.0;
+    }
+    let norm = a.norm();
+    if norm.is_finite() && norm > 0.0 {
+        log_radius += weight * norm.ln();
+    }
+    Ok(log_radius.exp())
+}
+
 /// Largest modulus of an eigenvalue of `m`.
 pub fn spectral_radius(m: &DMatrix<f64>) -> Result<f64, SampledError> {
-    Ok(eigenvalues(m)?.iter().map(|z| z.norm()).fold(0.0, f64::max))
+    match eigenvalues(m) {
+        Ok(ev) => Ok(ev.iter().map(|z| z.norm()).fold(0.0, f64::max)),
+        Err(_) => gelfand_radius(m),
+    }
 }
 
 /// The spectral radius of the discrete closed loop at period `t` (s) instead of the
@@ -298,12 +381,12 @@ impl LargestPeriod {
     }
 }
 
-/// Scan ratio between neighbouring periods (`10^(1/20)`, 20 per decade).
-const SCAN_RATIO: f64 = 1.122_018_454_301_963_4;
+/// Scan ratio between neighbouring periods (`10^(1/10)`, 10 per decade).
+const SCAN_RATIO: f64 = 1.258_925_411_794_167_2;
 /// Periods scanned: `T/1000` to `1000 T`.
 const SCAN_DECADES: i32 = 3;
-/// Bisection steps at the first crossing (relative precision about `0.12 / 2^40`).
-const BISECTION_STEPS: usize = 40;
+/// Bisection steps at the first crossing (relative precision about `0.26 / 2^30`).
+const BISECTION_STEPS: usize = 30;
 
 /// The largest sample period of the stable interval that starts at small periods, for the
 /// gains of `cfg` (the regulator's discretisation re-derived at each period).
@@ -313,7 +396,7 @@ pub fn largest_stable_period<const N: usize>(
     delay: u32,
 ) -> Result<LargestPeriod, SampledError> {
     let t0 = cfg.sample_period;
-    let steps = 20 * SCAN_DECADES;
+    let steps = 10 * SCAN_DECADES;
     let period = |k: i32| t0 * SCAN_RATIO.powi(k);
     let stable = |t: f64| radius_at(lin, cfg, delay, t).map(|r| r < 1.0);
     if !stable(period(-steps))? {
@@ -779,6 +862,24 @@ mod tests {
         let r = spectral_radius(&m).unwrap();
         let det = 1.0 + k * t * t / 4.0;
         assert!((r - det.sqrt()).abs() < 1e-9, "{r} vs {}", det.sqrt());
+    }
+
+    #[test]
+    fn the_fallback_radius_agrees_with_the_eigenvalues() {
+        let arm = paper_arm_without_coulomb();
+        let cfg = RegulatorConfig::paper();
+        let lin = Linearisation::of(&arm, &cfg.setpoint);
+        for t in [1e-4, 1e-3, 1e-2, 3e-2] {
+            let mut c = cfg;
+            c.sample_period = t;
+            let m = closed_loop_matrix(&lin, &c, 1).unwrap();
+            let a = spectral_radius(&m).unwrap();
+            let b = gelfand_radius(&m).unwrap();
+            assert!((a - b).abs() <= 1e-9 * a.max(1.0), "T {t}: {a} vs {b}");
+        }
+        // a non-normal Jordan block of radius 0.5
+        let j = DMatrix::from_row_slice(3, 3, &[0.5, 1e3, 0.0, 0.0, 0.5, 1e3, 0.0, 0.0, 0.5]);
+        assert!((gelfand_radius(&j).unwrap() - 0.5).abs() < 1e-9);
     }
 
     #[test]
