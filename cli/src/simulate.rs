@@ -11,8 +11,11 @@
 //! Samples stream to the CSV as they are computed and the metrics are computed online, so
 //! memory does not grow with the duration; the plots get at most [`PLOT_SAMPLES`] evenly
 //! spaced samples. Every file is written to a temporary name and renamed when complete.
-//! Ctrl-C ends the run at the current sample: the CSV of what ran is kept (complete rows),
-//! the metrics of that part are printed, and the exit status is 130.
+//! Ctrl-C or SIGTERM ends the run within one integrator step, even inside a sample (the
+//! integrator polls the flag): the CSV of what ran is kept (complete rows), the metrics of
+//! that part are printed, and the exit status is 130. A run that diverges
+//! (`[simulation] error_bound`, `max_steps`, a state no longer finite) is stopped the same
+//! way, with the divergence named on stderr and exit status 1.
 
 use crate::output::{Output, Target};
 use crate::plot;
@@ -22,7 +25,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use ofpid_core::Vector;
-use ofpid_plant::{Metrics, MetricsAccumulator, Sample, Trace};
+use ofpid_plant::{Metrics, MetricsAccumulator, Sample, SimError, Trace};
 use ofpid_setup::Setup;
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -120,6 +123,8 @@ struct CaseResult<const N: usize> {
     /// time of the last sample run (s)
     last_t: f64,
     files: Vec<String>,
+    /// why the run stopped early: interrupted, or diverged
+    stopped: Option<SimError>,
 }
 
 /// Runs the job described by `args`, for the configuration's joint count.
@@ -220,9 +225,9 @@ fn run_joints<const N: usize>(args: &SimulateArgs) -> anyhow::Result<ExitCode> {
     let mut results = Vec::new();
     for (case, (csv, png)) in cases.iter().zip(&targets) {
         let r = run_case(&setup, case, csv.as_ref(), png.as_ref(), args, stop)?;
-        let interrupted = r.samples < setup.samples(None);
+        let stopped = r.stopped.is_some() || r.samples < setup.samples(None);
         results.push(r);
-        if interrupted {
+        if stopped {
             break;
         }
     }
@@ -258,6 +263,16 @@ fn run_joints<const N: usize>(args: &SimulateArgs) -> anyhow::Result<ExitCode> {
     for f in &files {
         writeln!(report, "wrote {f}")?;
     }
+    let diverged = results
+        .iter()
+        .find_map(|r| r.stopped.filter(SimError::is_divergence).map(|e| (r, e)));
+    if let Some((r, e)) = diverged {
+        eprintln!(
+            "error: case {}: {e}; kept what ran ({} samples: complete CSV rows, metrics of that part)",
+            r.name, r.samples
+        );
+        return Ok(ExitCode::FAILURE);
+    }
     if let Some(r) = results.iter().find(|r| r.samples < setup.samples(None)) {
         eprintln!(
             "ofpid simulate: interrupted in case {} at t = {:.3} s after {} of {} samples; \
@@ -280,12 +295,13 @@ fn run_case<const N: usize>(
     csv: Option<&Target>,
     png: Option<&Target>,
     args: &SimulateArgs,
-    stop: &AtomicBool,
+    stop: &'static AtomicBool,
 ) -> anyhow::Result<CaseResult<N>> {
     let total = setup.samples(None);
     let mut cl = setup
         .closed_loop(case.noise)
-        .with_context(|| format!("case {}", case.name))?;
+        .with_context(|| format!("case {}", case.name))?
+        .with_interrupt(stop);
     let mut out = csv.map(Output::create).transpose()?;
     if let Some(o) = out.as_mut() {
         if let Err(e) = writeln!(o.writer(), "{}", Sample::<N>::csv_header()) {
@@ -298,13 +314,23 @@ fn run_case<const N: usize>(
     let progress = Progress::new(total, case.name);
     let mut last_t = 0.0;
     let mut k = 0;
+    let mut stopped = None;
     while k < total {
         if stop.load(Ordering::Relaxed) {
             break;
         }
-        let s = cl
-            .step()
-            .with_context(|| format!("case {} at t = {} s", case.name, cl.time()))?;
+        let s = match cl.step() {
+            Ok(s) => s,
+            // Ctrl-C inside the sample, or a divergence: keep what ran
+            Err(e @ (SimError::Interrupted { .. } | SimError::Diverged { .. })) => {
+                stopped = Some(e);
+                break;
+            }
+            Err(e) => {
+                return Err(anyhow::Error::new(e))
+                    .with_context(|| format!("case {} at t = {} s", case.name, cl.time()))
+            }
+        };
         acc.push(&s);
         let last = k + 1 == total;
         if png.is_some() && (k % stride == 0 || last) {
@@ -348,6 +374,7 @@ fn run_case<const N: usize>(
         samples: k,
         last_t,
         files,
+        stopped,
     })
 }
 

@@ -32,8 +32,11 @@ pub mod wire;
 
 pub use actuator::{Actuator, ActuatorConfig};
 pub use arm::{ArmParams, TwoLinkArm};
-pub use closed_loop::{simulate, ClosedLoop, IntegratorKind, SimResult, SimSettings};
-pub use error::SimError;
+pub use closed_loop::{
+    sample_count, simulate, simulate_metrics, ClosedLoop, IntegratorKind, SimResult, SimSettings,
+    DEFAULT_ERROR_BOUND, DEFAULT_MAX_STEPS,
+};
+pub use error::{Divergence, SimError};
 pub use metrics::{Metrics, MetricsAccumulator};
 pub use plant::{Coulomb, Plant};
 pub use rigid_body::{UrdfPlant, STANDARD_GRAVITY};

@@ -36,11 +36,23 @@
 //!
 //! So a joint at rest stays *exactly* at rest (bit for bit) while its holding torque is within
 //! its level, and there is no `sgn(0)` chatter. A braked joint is stuck with an unlimited level.
+//!
+//! # Bounded work
+//!
+//! A diverging robot makes the adaptive step size collapse, and one `advance` could then take
+//! hours. With [`RobotSim::with_max_steps`] an `advance` that needs more than that many
+//! integrator steps (RK4 substeps, or Dormand-Prince steps tried, accepted or not) stops with
+//! [`SimError::Diverged`] ([`Divergence::StepLimit`]); the event location inside a step is
+//! bounded on its own (at most 60 root-finding iterations per event, a fixed number of events
+//! per joint). With [`RobotSim::with_interrupt`] the flag (e.g. set by a Ctrl-C handler) is
+//! polled before every integrator step, a relaxed atomic load: a set flag abandons the
+//! `advance` with [`SimError::Interrupted`] at once. Neither allocates.
 
-use crate::error::{finite, SimError};
+use crate::error::{finite, Divergence, SimError};
 use crate::plant::Plant;
 use crate::{Matrix, Vector};
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Default maximum integration substep (s) of [`Integrator::FixedRk4`]: 10 us.
 pub const DEFAULT_SUBSTEP: f64 = 1e-5;
@@ -197,6 +209,12 @@ pub struct RobotSim<P, const N: usize> {
     /// The adaptive integrator's next step size (s); infinite = try a whole `advance`.
     next_step: f64,
     brake: [bool; N],
+    /// Most integrator steps in one `advance`; `None`: no limit.
+    max_steps: Option<u64>,
+    /// Polled before every integrator step: set, the `advance` is abandoned.
+    interrupt: Option<&'static AtomicBool>,
+    /// Integrator steps taken so far, abandoned ones included.
+    steps: u64,
 }
 
 impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
@@ -211,6 +229,9 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
             },
             next_step: f64::INFINITY,
             brake: [false; N],
+            max_steps: None,
+            interrupt: None,
+            steps: 0,
         };
         sim.set_state(state)?;
         Ok(sim)
@@ -231,6 +252,82 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
     /// The integrator.
     pub fn integrator(&self) -> Integrator {
         self.integrator
+    }
+
+    /// The same simulator with at most `max_steps` (`> 0`) integrator steps per `advance`
+    /// (see the module's "Bounded work"); [`RobotSim::new`] sets no limit.
+    pub fn with_max_steps(mut self, max_steps: u64) -> Result<Self, SimError> {
+        self.set_max_steps(Some(max_steps))?;
+        Ok(self)
+    }
+
+    /// Sets the most integrator steps per `advance` (`None`: no limit); `Some(0)` is refused.
+    pub fn set_max_steps(&mut self, max_steps: Option<u64>) -> Result<(), SimError> {
+        if max_steps == Some(0) {
+            return Err(SimError::Config {
+                section: "simulation",
+                error: crate::error::invalid("max_steps", None, 0.0, "must be a whole number > 0"),
+            });
+        }
+        self.max_steps = max_steps;
+        Ok(())
+    }
+
+    /// The most integrator steps per `advance`, if limited.
+    pub fn max_steps(&self) -> Option<u64> {
+        self.max_steps
+    }
+
+    /// Integrator steps taken since the simulator was made: RK4 substeps, or Dormand-Prince
+    /// steps tried (accepted or rejected), those of failed or interrupted `advance`s
+    /// included. A measure of the work done that does not depend on the machine.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The same simulator polling `flag` before every integrator step (see the module's
+    /// "Bounded work"): once it is set, `advance` returns [`SimError::Interrupted`].
+    pub fn with_interrupt(mut self, flag: &'static AtomicBool) -> Self {
+        self.interrupt = Some(flag);
+        self
+    }
+
+    /// Sets or clears the interrupt flag polled by `advance`.
+    pub fn set_interrupt(&mut self, flag: Option<&'static AtomicBool>) {
+        self.interrupt = flag;
+    }
+
+    /// `true` if the interrupt flag is set.
+    #[inline]
+    fn interrupted(&self) -> bool {
+        self.interrupt.is_some_and(|f| f.load(Ordering::Relaxed))
+    }
+
+    /// The divergence error at `t` (s into the step) for state `x`: the first non-finite
+    /// entry if any, else the fastest joint and its velocity (rad/s).
+    fn divergence(x: &PlantState<N>, t: f64, cause: Divergence) -> SimError {
+        let bad = (0..N)
+            .find(|&j| !x.q[j].is_finite())
+            .map(|j| (j, x.q[j]))
+            .or_else(|| (0..N).find(|&j| !x.dq[j].is_finite()).map(|j| (j, x.dq[j])));
+        let (joint, value, cause) = match bad {
+            Some((j, v)) => (j, v, Divergence::NotFinite),
+            None => {
+                let mut j = 0;
+                for i in 0..N {
+                    if x.dq[i].abs() > x.dq[j].abs() {
+                        j = i;
+                    }
+                }
+                (j, x.dq[j], cause)
+            }
+        };
+        SimError::Diverged {
+            t,
+            joint,
+            value,
+            cause,
+        }
     }
 
     /// Sets the integrator (validated; errors name `[simulation] substep` or `tolerance`)
@@ -335,7 +432,9 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
 
     /// Advances the robot by `h` (s) with the torque `tau` (N m) held constant: in
     /// `ceil(h / substep)` equal RK4 substeps, or in adaptive Dormand-Prince steps (see the
-    /// module docs). On error the state is unchanged.
+    /// module docs). On error the state is unchanged: a non-finite state or more steps than
+    /// [`RobotSim::max_steps`] give [`SimError::Diverged`] (time counted from the start of
+    /// this step), a set interrupt flag [`SimError::Interrupted`].
     pub fn advance(&mut self, tau: &Vector<N>, h: f64) -> Result<(), SimError> {
         if !(h.is_finite() && h > 0.0) {
             return Err(SimError::BadStep(h));
@@ -347,15 +446,30 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
             Integrator::FixedRk4 { substep } => {
                 // The small slack keeps e.g. 1e-3 / 1e-5 = 100.00000000000001 at 100 substeps.
                 let n = ((h / substep) * (1.0 - 1e-12)).ceil().max(1.0);
+                if let Some(max) = self.max_steps.filter(|&m| n > m as f64) {
+                    // known before any work: refused at once
+                    return Err(Self::divergence(
+                        &self.state,
+                        0.0,
+                        Divergence::StepLimit { max_steps: max },
+                    ));
+                }
                 let hs = h / n;
                 let mut x = self.state;
                 for _ in 0..n as u64 {
+                    if self.interrupted() {
+                        return Err(SimError::Interrupted { t: 0.0 });
+                    }
                     x = self.substep(x, tau, hs);
+                    self.steps += 1;
                 }
                 x
             }
             Integrator::Adaptive { tolerance } => {
-                let (x, next) = self.adaptive(tau, h, tolerance)?;
+                let mut steps = 0;
+                let r = self.adaptive(tau, h, tolerance, &mut steps);
+                self.steps += steps;
+                let (x, next) = r?;
                 if x.is_finite() {
                     self.next_step = next;
                 }
@@ -363,7 +477,7 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
             }
         };
         if !x.is_finite() {
-            return Err(SimError::Diverged);
+            return Err(Self::divergence(&x, h, Divergence::NotFinite));
         }
         self.state = x;
         Ok(())
@@ -616,12 +730,13 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
     }
 
     /// The adaptive integration over `h` (s) under `tau`: the new state and the next step
-    /// size (s). Steps end exactly at `h`.
+    /// size (s). Steps end exactly at `h`; `steps` counts the steps tried.
     fn adaptive(
         &self,
         tau: &Vector<N>,
         h: f64,
         tolerance: f64,
+        steps: &mut u64,
     ) -> Result<(PlantState<N>, f64), SimError> {
         let cf = self.plant.coulomb_friction();
         let mut x = self.state;
@@ -631,7 +746,19 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
         let mut release = None;
         // the last accepted step's modes and end acceleration (first same as last)
         let mut last: Option<([Mode; N], Vector<N>)> = None;
+        let max_steps = self.max_steps.unwrap_or(u64::MAX);
         while left > 0.0 {
+            if self.interrupted() {
+                return Err(SimError::Interrupted { t: 0.0 });
+            }
+            if *steps >= max_steps {
+                return Err(Self::divergence(
+                    &x,
+                    h - left,
+                    Divergence::StepLimit { max_steps },
+                ));
+            }
+            *steps += 1;
             let released = release.take();
             let modes = self.modes_releasing(&x, tau, released);
             if modes.iter().all(|m| *m == Mode::Stuck) {
@@ -646,7 +773,8 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
             let step = if n <= 1.0 { left } else { left / n };
             let mut s = self.dp5(&x, tau, &modes, &a1, step, tolerance);
             if !s.err.is_finite() || !s.x.is_finite() {
-                return Err(SimError::Diverged);
+                let bad = if s.x.is_finite() { x } else { s.x };
+                return Err(Self::divergence(&bad, h - left, Divergence::NotFinite));
             }
             // step-size control: safety factor 0.9, growth between 1/5 and 5 per step
             let grow = if s.err == 0.0 {
@@ -657,7 +785,11 @@ impl<P: Plant<N>, const N: usize> RobotSim<P, N> {
             next = step * grow;
             if s.err > 1.0 {
                 if next < 1e-12 * h {
-                    return Err(SimError::Diverged);
+                    return Err(Self::divergence(
+                        &x,
+                        h - left,
+                        Divergence::StepCollapse { step: next },
+                    ));
                 }
                 last = Some((modes, a1));
                 release = released;

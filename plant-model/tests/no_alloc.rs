@@ -1,5 +1,5 @@
 //! A closed-loop sample (sensor, regulator, actuator with delay, robot with stiction events;
-//! the default adaptive integrator) and a bare `RobotSim::advance` (fixed RK4 and adaptive)
+//! the default adaptive integrator, its step cap, error bound and interrupt flag) and a bare `RobotSim::advance` (fixed RK4 and adaptive)
 //! allocate nothing: checked with a counting global allocator
 //! (this test binary only), counting on the test's own thread so that the harness's threads
 //! cannot disturb the count.
@@ -37,6 +37,9 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// An interrupt flag nobody sets.
+static NEVER_SET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 #[test]
 fn closed_loop_steps_do_not_allocate() {
     let actuator = ActuatorConfig {
@@ -57,7 +60,9 @@ fn closed_loop_steps_do_not_allocate() {
         &actuator,
         &SimSettings::default(),
     )
-    .unwrap();
+    .unwrap()
+    // polled before every integrator step: still no allocation
+    .with_interrupt(&NEVER_SET);
     let mut robot = RobotSim::new(
         TwoLinkArm::new(ArmParams::paper()).unwrap(),
         PlantState::default(),

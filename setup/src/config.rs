@@ -666,7 +666,17 @@ pub const SETTINGS: &[(&str, &str, &str)] = &[
     (
         "simulation",
         "substep",
-        "largest RK4 substep inside a period of the fixed-rk4 integrator (s), at most T",
+        "largest RK4 substep inside a period of the fixed-rk4 integrator (s), at most T and at least T / max_steps",
+    ),
+    (
+        "simulation",
+        "error_bound",
+        "a run stops as diverged when some |q - q_d| exceeds this (rad), > 0",
+    ),
+    (
+        "simulation",
+        "max_steps",
+        "a run stops as diverged when the integrator needs more steps than this for one sample period (RK4 substeps or Dormand-Prince steps tried), a whole number > 0",
     ),
     (
         "approach",

@@ -198,13 +198,15 @@ impl<const N: usize> Setup<N> {
     }
 
     /// The arm at the configured initial state, integrated with the configured integrator
-    /// (`[simulation] integrator`, with its `tolerance` or `substep`).
+    /// (`[simulation] integrator`, with its `tolerance` or `substep`) and at most
+    /// `[simulation] max_steps` integrator steps per sample period.
     pub fn robot(&self) -> RobotSim<RobotPlant<N>, N> {
         let s = &self.config.simulation;
         RobotSim::new(self.plant.clone(), s.initial_state())
             .and_then(|r| r.with_integrator(s.integrator()))
-            // both were validated in `new`
-            .expect("validated initial state and integrator")
+            .and_then(|r| r.with_max_steps(s.max_steps))
+            // all were validated in `new`
+            .expect("validated initial state, integrator and max_steps")
     }
 
     /// The closed loop at t = 0 with measurement noise amplitude `noise` (rad) instead of
@@ -222,7 +224,8 @@ impl<const N: usize> Setup<N> {
             sensor = sensor.with_float_wire(w);
             actuator = actuator.with_float_wire(w);
         }
-        let cl = ClosedLoop::new(self.regulator(), self.robot(), sensor, actuator);
+        let cl = ClosedLoop::new(self.regulator(), self.robot(), sensor, actuator)
+            .with_error_bound(self.config.simulation.error_bound)?;
         // the same move as the driver's (`Setup::driver`), planned from the first measurement
         Ok(match self.approach {
             Some(a) => cl.with_approach(a),
@@ -409,13 +412,9 @@ fn check_timing<const N: usize>(sim: &SimSettings<N>, period: f64) -> Result<(),
             "more than 2^53 sample periods: the sample count and times would no longer be exact",
         ));
     }
-    if sim.substep > period {
-        return Err(refuse(
-            "substep",
-            sim.substep,
-            "longer than the sample period (controller.sample_period): the substep divides each period",
-        ));
-    }
+    // the substep at most T, and (fixed-rk4) at least T / max_steps
+    sim.check_period(period)
+        .map_err(|error| SetupError::Section(SimError::config("simulation")(error)))?;
     Ok(())
 }
 
@@ -568,12 +567,35 @@ mod tests {
                 "substep = 0.01",
                 "[simulation] substep = 0.01: longer than the sample period",
             ),
+            (
+                "integrator = \"fixed-rk4\"\nsubstep = 1e-9",
+                "[simulation] substep = 0.000000001: shorter than sample_period / max_steps",
+            ),
+            (
+                "integrator = \"fixed-rk4\"\nsubstep = 1e-6\nmax_steps = 999",
+                "[simulation] substep = 0.000001: shorter than sample_period / max_steps",
+            ),
+            (
+                "max_steps = 0",
+                "[simulation] max_steps = 0: must be a whole number > 0",
+            ),
+            (
+                "error_bound = -1",
+                "[simulation] error_bound = -1: must be finite and > 0",
+            ),
+            ("max_steps = -1", "max_steps"),
         ] {
             let e = Setup::parse(&format!("[simulation]\n{set}\n"))
                 .unwrap_err()
                 .to_string();
             assert!(e.contains(want), "{set}: {e}");
         }
+        // the adaptive integrator ignores the substep, so a short one is no refusal there
+        Setup::parse("[simulation]\nsubstep = 1e-9\n").unwrap();
+        // the divergence settings reach the robot and the closed loop
+        let s = Setup::parse("[simulation]\nmax_steps = 1234\nerror_bound = 5.0\n").unwrap();
+        assert_eq!(s.robot().max_steps(), Some(1234));
+        assert_eq!(s.closed_loop(0.0).unwrap().error_bound(), 5.0);
         let s = Setup::parse("[simulation]\nduration = 0.001\nsubstep = 0.001\n").unwrap();
         assert_eq!(s.samples(None), 2);
         assert_eq!(s.samples(Some(10.0)), 10_001);
