@@ -28,8 +28,14 @@
 //! Exit status of `check`: 0 certified, 1 not certified (the table is still printed), 2 error,
 //! 3 every condition holds at the sampled states but the bounds are an estimate (not
 //! certified). `design` exits 0 only with certified gains, 3 with gains that rest on an
-//! estimate (printed, labelled), else 1 with the reason. A bad flag or flag
-//! value (e.g. `--settle -1`) exits 2 with a sentence, as for every `ofpid` command.
+//! estimate (printed, labelled), else 1 with the reason (a `--settle` target not met
+//! included). A bad flag or flag value (e.g. `--settle -1`, or a size beyond the caps of
+//! `ofpid_gains::limits`) exits 2 with a sentence, as for every `ofpid` command.
+//!
+//! Every subcommand does bounded work: sizes beyond `ofpid_gains::limits` are refused before
+//! anything is allocated, the simulations keep no trace, a diverging simulation is stopped
+//! (`[simulation] error_bound`, `max_steps`), and long computations show a progress bar or a
+//! spinner when stderr is a terminal.
 
 use crate::preset::Preset;
 use crate::simulate::{parse_qd, Positions};
@@ -38,6 +44,7 @@ use anyhow::{bail, Context};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ofpid_core::{RegulatorConfig, Vector};
+use ofpid_gains::limits::TooLarge;
 use ofpid_gains::shards::{self, Part, Shard};
 use ofpid_gains::{
     bounds, studies, Basis, Binding, Condition, Conditions, Design, Evidence, GravityEval,
@@ -89,9 +96,11 @@ but the bounds are an estimate (NOT CERTIFIED).";
 /// `ofpid gains design --help`: the exit statuses.
 const DESIGN_EXIT: &str = "Exit status: 0 with certified gains; 3 with gains designed on sampled \
 bounds (more joints than a grid affords: the TOML says NOT CERTIFIED (estimate)); 1 if no gains can be designed \
-(the reason is printed, e.g. a joint without viscous damping, for which condition (20) never holds) \
-or on any other error; 2 on a bad flag or flag value (e.g. --settle -1). A missed --settle target \
-is a warning on stderr (the gains are still certified, exit 0).";
+(the reason is printed, e.g. a joint without viscous damping, for which condition (20) never holds), \
+if a --settle target is not met in simulation by any of the (at most 8) designs tried (the \
+sentence names the target and the best design found; no configuration is printed), or on any \
+other error; 2 on a bad flag or flag value (e.g. --settle -1, or a size beyond the caps of \
+docs/gains.md, Bounded work).";
 
 /// `ofpid gains montecarlo --help`: sharding and the exit statuses.
 const MONTECARLO_EXIT: &str =
@@ -100,7 +109,9 @@ const MONTECARLO_EXIT: &str =
 Kubernetes indexed Job), each on all its cores, then `ofpid gains merge part-*.jsonl`. Run i \
 belongs to shard i mod N and its initial state depends only on (--seed, i), so the merged report \
 is the one a single run prints.\n\nExit status: 0 on success; 1 on an error, or with \
---require-all if a run did not converge; 2 on a bad flag or flag value.";
+--require-all if a run did not converge (a run that diverges is one that did not); 2 on a bad \
+flag or flag value (a --substep longer than T or shorter than T / [simulation] max_steps, more \
+than 10^9 samples x substeps per sample in all).";
 
 /// `ofpid gains merge --help`: the exit statuses.
 const MERGE_EXIT: &str = "The parts must be of one study (same settings, gains, arm and setpoint) \
@@ -480,10 +491,44 @@ pub fn run(args: &GainsArgs) -> anyhow::Result<ExitCode> {
                 ExitCode::from(2)
             }
         }),
-        GainsCommand::Design(a) => design(a),
-        GainsCommand::Montecarlo(a) => montecarlo(a).map(|()| ExitCode::SUCCESS),
+        GainsCommand::Design(a) => refusal_exits_2(design(a)),
+        GainsCommand::Montecarlo(a) => refusal_exits_2(montecarlo(a).map(|()| ExitCode::SUCCESS)),
         GainsCommand::Merge(a) => merge(a).map(|()| ExitCode::SUCCESS),
-        GainsCommand::Tradeoff(a) => tradeoff(a).map(|()| ExitCode::SUCCESS),
+        GainsCommand::Tradeoff(a) => refusal_exits_2(tradeoff(a).map(|()| ExitCode::SUCCESS)),
+    }
+}
+
+/// A flag value the command refuses once it knows the configuration (a size beyond a cap of
+/// `ofpid_gains::limits`, a substep that does not fit `T`): like a bad flag value, exit 2.
+#[derive(Debug)]
+struct Refused(String);
+
+impl std::fmt::Display for Refused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Refused {}
+
+/// Prints a refusal ([`Refused`], a size beyond a cap) and gives exit status 2, as for a bad
+/// flag value; other results pass through.
+fn refusal_exits_2(r: anyhow::Result<ExitCode>) -> anyhow::Result<ExitCode> {
+    match r {
+        Err(e)
+            if e.chain().any(|c| {
+                c.is::<Refused>()
+                    || c.is::<TooLarge>()
+                    || matches!(
+                        c.downcast_ref(),
+                        Some(ofpid_gains::DesignError::TooLarge(_))
+                    )
+            }) =>
+        {
+            eprintln!("error: {e:#}");
+            Ok(ExitCode::from(2))
+        }
+        r => r,
     }
 }
 
@@ -709,8 +754,11 @@ fn check_joints<const N: usize>(a: &CheckArgs) -> anyhow::Result<Verdict> {
     let cfg = setup.config();
     let plant = setup.plant();
     let sampling = a.sampling.sampling(a.points);
-    let (b, c) = bounds::check_plant(plant, &cfg.controller, sampling, a.grid.spec())
-        .map_err(|e| anyhow::anyhow!("[controller] {e}"))?;
+    ofpid_gains::limits::check_sampling::<N>(&sampling)?;
+    let spinner = spinner("checking: bounds of M and C over the torus, (23)/(24) over dq");
+    let r = bounds::check_plant(plant, &cfg.controller, sampling, a.grid.spec());
+    spinner.finish_and_clear();
+    let (b, c) = r.map_err(|e| anyhow::anyhow!("[controller] {e}"))?;
     let k = &cfg.controller;
     let d = |v: &Vector<N>| list(v.as_slice(), None);
     println!(
@@ -893,6 +941,54 @@ fn wishes_of<const N: usize>(base: &Config<N>) -> Wishes<N> {
     w
 }
 
+/// A spinner on stderr (drawn only when it is a terminal) while a long computation runs.
+fn spinner(message: &'static str) -> ProgressBar {
+    let s = ProgressBar::new_spinner();
+    s.set_message(message);
+    s.enable_steady_tick(std::time::Duration::from_millis(120));
+    s
+}
+
+/// The sentence of a `--settle` target that the search did not meet: the target, the best
+/// design found and why.
+fn settle_missed<const N: usize>(
+    target: f64,
+    r: &bounds::SettlingDesign<N>,
+    coulomb: bool,
+) -> String {
+    let c = &r.design.config;
+    let k = list((c.kp + c.ki).as_slice(), Some(0));
+    let tried = format!(
+        "{} design{}",
+        r.iterations,
+        if r.iterations == 1 { "" } else { "s" }
+    );
+    let best = match (&r.diverged, r.settle) {
+        (Some(e), _) => format!(
+            "the gains designed for it (Kp + Ki = [{k}] N m/rad) diverge in simulation at T = {} s: {e}",
+            c.sample_period
+        ),
+        (None, Some(t)) => format!(
+            "the best of {tried} (Kp + Ki = [{k}] N m/rad) settles to 0.01 rad in {t:.2} s in simulation"
+        ),
+        (None, None) => format!(
+            "none of {tried} settles to 0.01 rad within the simulated {:.1} s (the last: Kp + Ki = [{k}] N m/rad)",
+            r.simulated
+        ),
+    };
+    let why = if r.diverged.is_some() {
+        "; ask for a longer --settle (or a shorter sampling period)"
+    } else if r.design.stiffness_by.contains(&Binding::TorqueLimit) {
+        "; the torque limit caps the stiffness (see `ofpid gains tradeoff`)"
+    } else if coulomb {
+        "; the robot has Coulomb friction, which the designer's estimate leaves out \
+(--no-coulomb for the model of the proof, or ask for a longer --settle)"
+    } else {
+        ""
+    };
+    format!("--settle {target} s cannot be met: {best}{why}. No configuration is printed (`--stiffness` designs for a given stiffness).")
+}
+
 fn design(a: &DesignArgs) -> anyhow::Result<ExitCode> {
     let n = a.source.joints()?;
     ofpid_setup::dispatch_joints!(n, design_joints(a), bad_joints(n))
@@ -910,42 +1006,18 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
     w.damping_ratio = a.damping;
     w.lambda_fraction = a.lambda_fraction;
     let sampling = a.sampling.sampling(91);
+    ofpid_gains::limits::check_sampling::<N>(&sampling)?;
     let basis = sampling.basis::<N>();
     let (text, evidence) = if let Some(settle) = a.settle {
-        let spinner = ProgressBar::new_spinner();
-        spinner.set_message("designing: grid search for Kp, simulating the nominal move");
-        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+        let spinner = spinner("designing: grid search for Kp, simulating the nominal move");
         let r = bounds::design_for_settling(plant, &w, settle, &base.simulation, sampling);
         spinner.finish_and_clear();
         let r = r.context("design")?;
-        let m = &r.sim.metrics;
+        let m = &r.metrics;
         let sim = r.settle.map(|t| (t, m.peak_torque));
-        if !matches!(r.settle, Some(t) if t <= settle) {
-            let got = r.settle.map_or_else(
-                || {
-                    format!(
-                        "does not settle to 0.01 rad within the simulated {} s",
-                        r.sim.trace.samples.last().map_or(0.0, |x| x.t)
-                    )
-                },
-                |t| format!("settles to 0.01 rad in {t:.2} s"),
-            );
-            let why = if r.design.stiffness_by.contains(&Binding::TorqueLimit) {
-                "; the torque limit caps the stiffness (see `ofpid gains tradeoff`)"
-            } else if base.plant.coulomb {
-                "; the robot has Coulomb friction, which the designer's estimate leaves out \
-(--no-coulomb for the model of the proof, or ask for a shorter --settle)"
-            } else {
-                ""
-            };
-            let certified = if r.design.conditions.certified() {
-                "The gains are certified all the same."
-            } else {
-                "The gains rest on sampled bounds (an estimate) all the same."
-            };
-            eprintln!(
-                "warning: --settle {settle} missed: the simulated nominal move {got}{why}. {certified}"
-            );
+        if !r.met {
+            eprintln!("error: {}", settle_missed(settle, &r, base.plant.coulomb));
+            return Ok(ExitCode::FAILURE);
         }
         (
             design_toml(base, &r.design, &basis, sim),
@@ -1046,6 +1118,14 @@ fn mc_summary(mc: &MonteCarlo<2>) -> String {
     }
     for r in mc.failures().take(10) {
         let x = &r.result;
+        if x.final_error.is_infinite() {
+            let _ = writeln!(
+                s,
+                "not converged: run {}, q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s, diverged: stopped at t = {:.3} s ([simulation] error_bound or max_steps)",
+                r.index, x.initial.q[0], x.initial.q[1], x.initial.dq[0], x.initial.dq[1], x.stopped_at
+            );
+            continue;
+        }
         let _ = writeln!(
             s,
             "not converged: run {}, q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s, |dq| = {:.4} rad at t = {:.1} s",
@@ -1100,6 +1180,23 @@ fn report(to_stderr: bool, text: &str) {
 fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
     let base = a.source.load_arm("montecarlo")?;
     let arm = arm_of(&base.plant.arm())?;
+    // the sizes first, before the design and the runs: the substep within T and above
+    // T / max_steps, the work of this process's runs within the cap
+    let fixed = base.simulation.fixed_rk4(a.substep);
+    let period = base.controller.sample_period;
+    fixed
+        .check_period(period)
+        .map_err(|e| Refused(format!("--substep {}: {}", a.substep, e.reason)))?;
+    let shard = a.shard.unwrap_or(Shard::WHOLE);
+    let indices = shard.indices(a.runs);
+    ofpid_gains::limits::check_study(
+        "horizon",
+        a.horizon,
+        indices.len(),
+        &fixed,
+        a.horizon,
+        period,
+    )?;
     let setpoint = |mut c: RegulatorConfig<2>| {
         c.setpoint = base.controller.setpoint;
         c
@@ -1129,10 +1226,8 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
         substep: a.substep,
         tol: a.tol,
     };
-    let shard = a.shard.unwrap_or(Shard::WHOLE);
     let to_stderr = a.jsonl.as_deref() == Some(Path::new("-"));
     report(to_stderr, &mc_header(&study, &spec));
-    let indices = shard.indices(a.runs);
     let bar = ProgressBar::new(indices.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
@@ -1212,7 +1307,19 @@ fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
     settings.duration = a.duration;
     if let Some(h) = a.substep {
         settings = settings.fixed_rk4(h);
+        settings
+            .check_period(base.controller.sample_period)
+            .map_err(|e| Refused(format!("--substep {h}: {}", e.reason)))?;
     }
+    // refused before anything runs (the library checks it too)
+    ofpid_gains::limits::check_study(
+        "duration",
+        a.duration,
+        a.stiffness.len(),
+        &settings,
+        a.duration,
+        w0.sample_period,
+    )?;
     println!(
         "ofpid gains tradeoff: certified gains for q_d = [{:.4}, {:.4}] rad from q0 = [{:.4}, {:.4}] rad, {} s simulated on [plant] (Coulomb friction {})",
         w0.setpoint[0],
@@ -1223,6 +1330,13 @@ fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
         if base.plant.coulomb { "on" } else { "off" }
     );
     let bar = ProgressBar::new(a.stiffness.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} {pos}/{len} rows designed and simulated, {elapsed} elapsed",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
     let wished: Vec<Vector<2>> = a
         .stiffness
         .iter()

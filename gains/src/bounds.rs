@@ -26,8 +26,8 @@ use crate::sampling::{Basis, Evidence, Sampling};
 use nalgebra::DMatrix;
 use ofpid_core::RegulatorConfig;
 use ofpid_plant::{
-    simulate, ActuatorConfig, ArmParams, Matrix, Plant, SensorConfig, SimResult, SimSettings,
-    TwoLinkArm, Vector,
+    ActuatorConfig, ArmParams, ClosedLoop, Matrix, Metrics, MetricsAccumulator, Plant,
+    SensorConfig, SimError, SimSettings, TwoLinkArm, Vector,
 };
 
 /// A plant seen as the gravity model of (23)/(24).
@@ -366,25 +366,41 @@ pub fn design_plant<P: Plant<N> + Sync, const N: usize>(
 /// Result of [`design_for_settling`].
 #[derive(Debug, Clone)]
 pub struct SettlingDesign<const N: usize> {
-    /// The final certified design.
+    /// The final certified design: the first that meets the target, else the best found.
     pub design: Design<N>,
-    /// Simulated nominal move with the design (no sensor noise, ideal actuator).
-    pub sim: SimResult<N>,
+    /// Metrics of its simulated nominal move (no sensor noise, ideal actuator), computed as
+    /// the simulation ran (no trace is kept); of the part that ran if it diverged.
+    pub metrics: Metrics<N>,
+    /// Simulated time (s) of that move: the duration, or when it was stopped as diverged.
+    pub simulated: f64,
     /// Simulated settling time to 0.01 rad, worst joint (s); `None` if not settled.
     pub settle: Option<f64>,
-    /// Design iterations used.
+    /// `true` if `settle` is within the target (as the command reports it: no slack).
+    pub met: bool,
+    /// The divergence that stopped its simulation, if it did (see `[simulation]
+    /// error_bound` and `max_steps`).
+    pub diverged: Option<SimError>,
+    /// Design iterations used (at most [`SETTLING_ITERATIONS`]).
     pub iterations: usize,
 }
+
+/// Most designs (each simulated) [`design_for_settling`] tries.
+pub const SETTLING_ITERATIONS: usize = 8;
 
 /// Designs certified gains whose *simulated* settling time to 0.01 rad for the nominal move
 /// (`wishes.initial_q` at rest to `wishes.setpoint`, on `plant` as given) is within `target`:
 /// the analytic estimate of the designer is tightened until the simulation meets it (at most
-/// 8 iterations). `settings` give the duration (raised to `3 target` if shorter) and the
-/// integrator.
+/// [`SETTLING_ITERATIONS`] designs). `settings` give the duration (raised to `3 target` if
+/// shorter), the integrator and the divergence bounds (`error_bound`, `max_steps`).
 ///
-/// Every iteration's gains are certified (else the [`DesignError`] of [`design::design`]); if
-/// the target is missed after 8 iterations, the last design is returned with its simulated
-/// `settle`, for the caller to report.
+/// Bounded work: the simulations together are refused beyond
+/// [`crate::limits::MAX_STUDY_WORK`] ([`DesignError::TooLarge`], before anything runs); each
+/// streams its metrics (constant memory); a design whose simulation diverges ends the search
+/// (a shorter aim only raises the stiffness further).
+///
+/// Every iteration's gains are certified (else the [`DesignError`] of [`design::design`]). If
+/// the target is missed, the best design found is returned with `met = false` for the caller
+/// to report: the fastest to settle, else the last that did not diverge, else the first.
 pub fn design_for_settling<P: Plant<N> + Clone + Sync, const N: usize>(
     plant: &P,
     wishes: &Wishes<N>,
@@ -393,6 +409,18 @@ pub fn design_for_settling<P: Plant<N> + Clone + Sync, const N: usize>(
     sampling: impl Into<Sampling>,
 ) -> Result<SettlingDesign<N>, DesignError> {
     let sampling = sampling.into();
+    let mut s = *settings;
+    s.initial_q = wishes.initial_q;
+    s.initial_dq = Vector::zeros();
+    s.duration = s.duration.max(3.0 * target);
+    crate::limits::check_study(
+        "settle",
+        target,
+        SETTLING_ITERATIONS,
+        &s,
+        s.duration,
+        wishes.sample_period,
+    )?;
     let b = sampled_bounds(plant, sampling);
     let g = PlantGravity(plant);
     let mut w = *wishes;
@@ -400,43 +428,82 @@ pub fn design_for_settling<P: Plant<N> + Clone + Sync, const N: usize>(
     w.sampling = sampling;
     w.stiffness = None;
     let mut aim = target;
-    let mut s = *settings;
-    s.initial_q = wishes.initial_q;
-    s.initial_dq = Vector::zeros();
-    s.duration = s.duration.max(3.0 * target);
     let mut best: Option<SettlingDesign<N>> = None;
-    for it in 1..=8 {
+    for it in 1..=SETTLING_ITERATIONS {
         w.settle = Some(aim);
         let d = design::design(&b.bounds, &g, &w)?;
-        let sim = simulate(
+        let mut cl = ClosedLoop::from_config(
             &d.config,
             plant.clone(),
             &SensorConfig::default(),
             &ActuatorConfig::default(),
             &s,
         )?;
-        let settle = sim
-            .metrics
-            .settling_10mrad
-            .iter()
-            .try_fold(0.0f64, |m, x| x.map(|x| m.max(x)));
-        let done = matches!(settle, Some(t) if t <= target * 1.02);
+        let samples = ofpid_plant::sample_count(s.duration, cl.period());
+        let mut acc = MetricsAccumulator::new();
+        let mut diverged = None;
+        let mut simulated = 0.0;
+        for _ in 0..samples {
+            match cl.step() {
+                Ok(x) => {
+                    acc.push(&x);
+                    simulated = x.t;
+                }
+                Err(e @ SimError::Diverged { t, .. }) => {
+                    diverged = Some(e);
+                    simulated = t;
+                    break;
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+        let metrics = acc.finish();
+        let settle = match diverged {
+            Some(_) => None,
+            None => metrics
+                .settling_10mrad
+                .iter()
+                .try_fold(0.0f64, |m, x| x.map(|x| m.max(x))),
+        };
+        let met = matches!(settle, Some(t) if t <= target);
         let out = SettlingDesign {
             design: d,
-            sim,
+            metrics,
+            simulated,
             settle,
+            met,
+            diverged,
             iterations: it,
         };
-        if done {
+        if met {
             return Ok(out);
         }
+        let stop = out.diverged.is_some();
         aim *= match settle {
             Some(t) if t > 0.0 => (target / t).clamp(0.2, 0.95),
             _ => 0.5,
         };
-        best = Some(out);
+        let better = match &best {
+            None => true,
+            Some(b) => match (out.settle, b.settle) {
+                (Some(x), Some(y)) => x < y,
+                (Some(_), None) => true,
+                (None, Some(_)) => false,
+                (None, None) => b.diverged.is_some() && out.diverged.is_none(),
+            },
+        };
+        if better {
+            best = Some(out);
+        } else if let Some(b) = best.as_mut() {
+            b.iterations = it;
+        }
+        if stop {
+            break;
+        }
     }
-    Ok(best.expect("at least one iteration"))
+    let mut best = best.expect("at least one iteration");
+    best.met = false;
+    Ok(best)
 }
 
 /// The paper's arm without Coulomb friction (the model of the proof).

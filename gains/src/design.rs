@@ -139,6 +139,9 @@ pub enum DesignError {
     /// The simulation that verifies a settling-time design failed.
     #[error("simulating the design: {0}")]
     Sim(#[from] ofpid_plant::SimError),
+    /// The request is beyond a cap of [`crate::limits`] (refused before any work).
+    #[error(transparent)]
+    TooLarge(#[from] crate::limits::TooLarge),
 }
 
 /// The names of the failing conditions of the primary reading, e.g. `"(20), (24)"`.

@@ -17,6 +17,8 @@
 //!   seeds) and the stiffness trade-off, as functions that return their data.
 //! * [`shards`]: a Monte Carlo study split over machines (shard `K/N`), its runs as JSON
 //!   lines, and the merge of the parts into the result of one unsharded run.
+//! * [`limits`]: the caps on grid states, random states and the simulated work of a study,
+//!   checked before anything is allocated or run.
 //!
 //! `ofpid-core` keeps only the control law; `ofpid-plant` only the robot and the simulation.
 //! Units throughout: rad, rad/s, N m, s.
@@ -26,6 +28,7 @@ pub mod conditions;
 pub mod design;
 pub mod grid;
 pub mod lemma;
+pub mod limits;
 pub mod sampling;
 pub mod shards;
 pub mod studies;

@@ -14,8 +14,8 @@
 use crate::design::{Design, DesignError, Wishes};
 use ofpid_core::{ConfigError, RegulatorConfig};
 use ofpid_plant::{
-    simulate, ActuatorConfig, ClosedLoop, Metrics, Plant, PlantState, SensorConfig, SimError,
-    SimSettings, Vector,
+    simulate_metrics, ActuatorConfig, ClosedLoop, Metrics, Plant, PlantState, SensorConfig,
+    SimError, SimSettings, Vector,
 };
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
@@ -30,7 +30,8 @@ pub struct ConvergenceRun<const N: usize> {
     pub converged: bool,
     /// Time after which `max_i |q_i - q_d,i| < tol` held for the rest of the run (s).
     pub settle: Option<f64>,
-    /// Largest `|q_i - q_d,i|` at the end of the run (rad).
+    /// Largest `|q_i - q_d,i|` at the end of the run (rad); infinite for a run stopped as
+    /// diverged (`[simulation] error_bound` or `max_steps`, see [`convergence_run`]).
     pub final_error: f64,
     /// Where the run ended (s): the horizon, or earlier at rest at the equilibrium.
     pub stopped_at: f64,
@@ -43,6 +44,11 @@ pub struct ConvergenceRun<const N: usize> {
 /// storing a trace. It stops early once the robot is at rest at the equilibrium, i.e.
 /// `|dq| < tol/10`, `|q'| < tol/10` rad/s and `|tau - G(q)| < 1e-3 (1 + |G(q)|)` N m on every
 /// joint: there the linearisation's exponential stability keeps it within `tol`.
+///
+/// A run that diverges (an error beyond the default `[simulation] error_bound`, more
+/// integrator steps per sample than the default `max_steps`, a state no longer finite) is
+/// not an error: it is a run that did not converge, with an infinite `final_error` and
+/// `stopped_at` the time it was stopped.
 pub fn convergence_run<P: Plant<N>, const N: usize>(
     cfg: &RegulatorConfig<N>,
     plant: P,
@@ -71,7 +77,20 @@ pub fn convergence_run<P: Plant<N>, const N: usize>(
     let mut err: f64 = f64::INFINITY;
     let mut t_end = 0.0;
     for _ in 0..=samples {
-        let x = cl.step()?;
+        let x = match cl.step() {
+            Ok(x) => x,
+            Err(SimError::Diverged { t, .. }) => {
+                return Ok(ConvergenceRun {
+                    initial,
+                    converged: false,
+                    settle: None,
+                    final_error: f64::INFINITY,
+                    stopped_at: t,
+                    peak_torque: peak,
+                });
+            }
+            Err(e) => return Err(e),
+        };
         let e = x.error().abs().max();
         err = e;
         t_end = x.t;
@@ -232,7 +251,8 @@ impl<const N: usize> MonteCarlo<N> {
 /// Runs `cfg` on `plant` from `spec.runs` random initial states ([`run_initial_state`] with
 /// the per-run seeds) in parallel on rayon's pool, each with [`convergence_run`]. `progress`
 /// is called once per finished run (from any thread). The result is the same whatever the
-/// number of threads.
+/// number of threads. A study beyond [`crate::limits::MAX_STUDY_WORK`] is refused
+/// (`montecarlo` section, `horizon` field) before any run.
 pub fn monte_carlo<P, const N: usize>(
     cfg: &RegulatorConfig<N>,
     plant: &P,
@@ -242,6 +262,26 @@ pub fn monte_carlo<P, const N: usize>(
 where
     P: Plant<N> + Clone + Send + Sync,
 {
+    let fixed = SimSettings::<N>::default().fixed_rk4(spec.substep);
+    if crate::limits::check_study(
+        "horizon",
+        spec.horizon,
+        spec.runs,
+        &fixed,
+        spec.horizon,
+        cfg.sample_period,
+    )
+    .is_err()
+    {
+        return Err(SimError::Config {
+            section: "montecarlo",
+            error: crate::scalar_error(
+                "horizon",
+                spec.horizon,
+                "runs x horizon / T x substeps per period is more than the 10^9 one study may take",
+            ),
+        });
+    }
     let runs = monte_carlo_runs(cfg, plant, spec, 0..spec.runs, progress)?;
     Ok(MonteCarlo::from_runs(*spec, runs))
 }
@@ -249,7 +289,8 @@ where
 /// The runs `indices` (each `< spec.runs`) of the study [`monte_carlo`] runs, in parallel on
 /// rayon's pool, in the order of `indices`: run `i` is the same whichever other runs are
 /// computed with it, so a study can be split over machines ([`crate::shards`]). `progress` is
-/// called once per finished run.
+/// called once per finished run. The caller checks the work of the runs it asks for
+/// ([`crate::limits::check_study`]; only it knows how many `indices` holds).
 pub fn monte_carlo_runs<P, const N: usize>(
     cfg: &RegulatorConfig<N>,
     plant: &P,
@@ -338,7 +379,9 @@ pub struct TradeoffRow<const N: usize> {
 /// Certified gains ([`crate::bounds::design_plant`] with bounds sampled on `points` per joint)
 /// for each wished stiffness, each simulated with `settings` on `plant` as given (noise-free
 /// sensor, ideal actuator), in parallel; rows in the order of `stiffness`. `progress` is called
-/// once per finished row. Any design that cannot be certified is an error.
+/// once per finished row. Any design that cannot be certified is an error, and so is a
+/// simulation that diverges. The simulations keep no trace (their metrics are computed as
+/// they run), and more work than [`crate::limits::MAX_STUDY_WORK`] is refused before any.
 pub fn tradeoff<P, const N: usize>(
     plant: &P,
     wishes: &Wishes<N>,
@@ -350,24 +393,33 @@ pub fn tradeoff<P, const N: usize>(
 where
     P: Plant<N> + Clone + Send + Sync,
 {
+    crate::limits::check_study(
+        "duration",
+        settings.duration,
+        stiffness.len(),
+        settings,
+        settings.duration,
+        wishes.sample_period,
+    )?;
     stiffness
         .par_iter()
         .map(|k| {
             let mut w = *wishes;
             w.stiffness = Some(*k);
             let (_, design) = crate::bounds::design_plant(plant, &w, points)?;
-            let r = simulate(
+            let metrics = simulate_metrics(
                 &design.config,
                 plant.clone(),
                 &SensorConfig::default(),
                 &ActuatorConfig::default(),
                 settings,
+                &|_| (),
             )?;
             progress();
             Ok(TradeoffRow {
                 stiffness: *k,
                 design,
-                metrics: r.metrics,
+                metrics,
             })
         })
         .collect()

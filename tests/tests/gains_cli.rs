@@ -284,24 +284,27 @@ fn simulated(toml: &str) -> (f64, [f64; 2]) {
 fn no_coulomb_qd_set_and_preset_change_what_design_and_check_compute() {
     let dir = scratch_dir("gains-source-flags");
     // design --settle: the simulated move is on the arm as configured; with Coulomb friction
-    // (the presets) the 5 s target is missed, and a warning says so and why
-    let on = run_expecting(&["gains", "design", "--settle", "5"], &dir, 0);
+    // (the presets) the 3 s target is missed: exit 1, a sentence says so, names the best
+    // design found and why, and no configuration is printed
+    let on = run_expecting(&["gains", "design", "--settle", "3"], &dir, 1);
     let off = run_expecting(
-        &["gains", "design", "--settle", "5", "--no-coulomb"],
+        &["gains", "design", "--settle", "3", "--no-coulomb"],
         &dir,
         0,
     );
-    let (t_on, _) = simulated(&stdout(&on));
     let (t_off, _) = simulated(&stdout(&off));
-    assert!(t_on > 5.0 && t_off < 5.0, "{t_on} {t_off}");
+    assert!(t_off < 3.0, "{t_off}");
+    let said = stderr(&on);
     assert!(
-        stderr(&on).contains("warning: --settle 5 missed")
-            && stderr(&on).contains("Coulomb friction"),
-        "{}",
-        stderr(&on)
+        said.contains("--settle 3 s cannot be met: the best of 8 designs")
+            && said.contains("settles to 0.01 rad in")
+            && said.contains("Coulomb friction"),
+        "{said}"
     );
+    let best = numbers(said.split("settles to 0.01 rad in").nth(1).unwrap())[0];
+    assert!(best > 3.0, "{said}");
+    assert!(stdout(&on).is_empty(), "{}", stdout(&on));
     assert!(!stderr(&off).contains("warning"), "{}", stderr(&off));
-    assert!(stdout(&on).contains("coulomb = true"));
     assert!(stdout(&off).contains("coulomb = false"));
     // `--coulomb` after `--no-coulomb` wins, as the last of the pair always does
     let back = run_expecting(
@@ -309,14 +312,14 @@ fn no_coulomb_qd_set_and_preset_change_what_design_and_check_compute() {
             "gains",
             "design",
             "--settle",
-            "5",
+            "3",
             "--no-coulomb",
             "--coulomb",
         ],
         &dir,
-        0,
+        1,
     );
-    assert_eq!(stdout(&back), stdout(&on));
+    assert_eq!(stderr(&back), said);
 
     // design --qd: another setpoint, other gains, written into the configuration
     let base = stdout(&run_expecting(
