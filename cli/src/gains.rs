@@ -1181,8 +1181,9 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
     let base = a.source.load_arm("montecarlo")?;
     let arm = arm_of(&base.plant.arm())?;
     // the sizes first, before the design and the runs: the substep within T and above
-    // T / max_steps, the work of this process's runs within the cap
-    let fixed = base.simulation.fixed_rk4(a.substep);
+    // T / max_steps, the work of this process's runs within the cap (the runs use the
+    // default [simulation] error_bound and max_steps: `studies::convergence_run`)
+    let fixed = ofpid_plant::SimSettings::<2>::default().fixed_rk4(a.substep);
     let period = base.controller.sample_period;
     fixed
         .check_period(period)

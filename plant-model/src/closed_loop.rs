@@ -330,11 +330,13 @@ impl<P: Plant<N>, const N: usize> ClosedLoop<P, N> {
     /// One sample: measure, (the setpoint of the move, if any), regulate, actuate, then integrate the robot over `T`.
     /// Returns what happened at the sample's time. No heap allocation.
     ///
-    /// A position error beyond [`ClosedLoop::error_bound`] at the sample's time, a state
-    /// that is no longer finite, or more integrator steps than the robot's
-    /// [`RobotSim::max_steps`] give [`SimError::Diverged`]; a set interrupt flag gives
-    /// [`SimError::Interrupted`]. Both leave the robot's state as it was at the sample's
-    /// time, and the error's time is counted from `t = 0`.
+    /// A position error beyond [`ClosedLoop::error_bound`] at the sample's time gives
+    /// [`SimError::Diverged`] before anything is done (the same error again on the next
+    /// call). A state that is no longer finite or more integrator steps than the robot's
+    /// [`RobotSim::max_steps`] give [`SimError::Diverged`] too, and a set interrupt flag
+    /// [`SimError::Interrupted`], from inside the integration: the robot's state is left at
+    /// the sample's time, but the regulator, sensor and actuator have taken the sample, so
+    /// the run is over (keep what ran). The error's time is counted from `t = 0`.
     pub fn step(&mut self) -> Result<Sample<N>, SimError> {
         let x = self.robot.state();
         let t = self.time();
