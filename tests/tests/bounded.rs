@@ -164,6 +164,37 @@ fn a_diverging_simulation_stops_and_keeps_what_ran() {
     );
 }
 
+/// A Monte Carlo run that diverges is a run that did not converge, reported as diverged; the
+/// study ends normally (it used to end with the error of the first diverging run).
+#[test]
+fn diverging_monte_carlo_runs_are_reported_not_fatal() {
+    let dir = scratch_dir("bounded-montecarlo");
+    let out = run_expecting(
+        &[
+            "gains",
+            "montecarlo",
+            "--no-coulomb",
+            "--gains",
+            "config",
+            "--set",
+            "controller.kp=[1e150, 1e150]",
+            "--runs",
+            "3",
+            "--horizon",
+            "1",
+        ],
+        &dir,
+        0,
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("montecarlo: runs=3 converged=0"), "{text}");
+    assert_eq!(
+        text.matches("diverged: stopped at t = ").count(),
+        3,
+        "{text}"
+    );
+}
+
 /// SIGTERM while one sample's integration runs for minutes (the diverging gains above with
 /// the step cap and the error bound lifted, so that each sample needs about ten times the
 /// integrator steps of the one before): the integrator polls the flag, so the run ends at
