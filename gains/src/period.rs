@@ -154,6 +154,10 @@ pub fn design_for_period<const N: usize>(
             w.damping_ratio = wishes.damping_ratio * zf;
             w.kp_order = order;
             if ks < 1.0 {
+                if wishes.settle.is_some() {
+                    // a softer stiffness would miss the settling target
+                    continue;
+                }
                 match base_stiffness {
                     Some(k) => {
                         w.stiffness = Some(k * ks);

@@ -679,13 +679,15 @@ pub fn simulated_run<P: Plant<N>, const N: usize>(
     for _ in 0..samples {
         let x = match cl.step() {
             Ok(x) => x,
-            Err(ofpid_plant::SimError::Diverged) => {
+            Err(ofpid_plant::SimError::Diverged {
+                t, joint, value, ..
+            }) => {
                 return SimulatedRun {
                     start,
                     outcome: RunOutcome::Diverged {
-                        at: cl.time(),
-                        joint: 0,
-                        error: f64::INFINITY,
+                        at: t,
+                        joint,
+                        error: value.abs(),
                     },
                     peak_torque: peak,
                     clamped_samples: clamped,
