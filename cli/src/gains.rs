@@ -15,7 +15,8 @@
 //!   velocities up to 10 rad/s), on all cores; `--shard K/N --jsonl FILE` runs one part of
 //!   the study on one machine, and `ofpid gains merge` combines the parts into the report
 //!   one run gives.
-//! * `ofpid gains tradeoff`: certified gains for a range of stiffnesses.
+//! * `ofpid gains tradeoff`: certified gains (an estimate beyond two joints) for a range of
+//!   stiffnesses.
 //!
 //! Every subcommand reads its configuration as `ofpid simulate` does: `--preset NAME`,
 //! `--config FILE` (its settings change the preset), `--set SECTION.FIELD=VALUE`, then
@@ -43,7 +44,7 @@ use ofpid_gains::{
     bounds, studies, Basis, Binding, Condition, Conditions, Design, Evidence, GravityEval,
     GridSpec, MonteCarlo, MonteCarloSpec, SampledBounds, Sampling, Wishes,
 };
-use ofpid_plant::{ArmParams, TwoLinkArm};
+use ofpid_plant::{ArmParams, Plant};
 use ofpid_setup::{Config, RobotPlant, Setup};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -72,7 +73,8 @@ enum GainsCommand {
     /// Combine the JSON-lines parts of a sharded `gains montecarlo` into its report.
     #[command(after_help = MERGE_EXIT)]
     Merge(MergeArgs),
-    /// Certified gains for a range of stiffnesses: simulated settling time against peak torque.
+    /// Certified gains (beyond two joints an estimate) for a range of stiffnesses: simulated
+    /// settling time against peak torque.
     Tradeoff(TradeoffArgs),
 }
 
@@ -103,7 +105,8 @@ is the one a single run prints.\n\nExit status: 0 on success; 1 on an error, or 
 --require-all if a run did not converge; 2 on a bad flag or flag value.";
 
 /// `ofpid gains merge --help`: the exit statuses.
-const MERGE_EXIT: &str = "The parts must be of one study (same settings, gains, arm and setpoint) \
+const MERGE_EXIT: &str =
+    "The parts must be of one study (same settings, joint count, gains, robot and setpoint) \
 and hold every run exactly once; else merge names the part and the run and prints no report.\n\n\
 Exit status: 0 on success; 1 if the parts are incomplete, duplicated, mixed or unreadable, or \
 with --require-all if a run did not converge; 2 on a bad flag.";
@@ -153,27 +156,6 @@ impl Source {
             cfg.controller.setpoint = Vector::<N>::from_column_slice(qd);
         }
         self.source.resolve(cfg)
-    }
-
-    /// The configuration of the paper's two-link arm, for the studies that only run it;
-    /// any other robot is refused with a sentence naming `command`.
-    fn load_arm(&self, command: &str) -> anyhow::Result<Config> {
-        let n = self.joints()?;
-        if n != 2 {
-            bail!(
-                "`ofpid gains {command}` runs the paper's two-link arm only; this configuration \
-has {n} joint{} (`ofpid gains check` and `ofpid gains design` take any robot)",
-                if n == 1 { "" } else { "s" }
-            );
-        }
-        let setup = self.load::<2>()?;
-        if setup.plant().arm_params().is_none() {
-            bail!(
-                "`ofpid gains {command}` runs the paper's two-link arm only; this configuration \
-is a URDF robot ([plant] urdf) (`ofpid gains check` and `ofpid gains design` take any robot)"
-            );
-        }
-        Ok(setup.config().clone())
     }
 }
 
@@ -276,11 +258,14 @@ struct DesignArgs {
 /// Which gains a Monte Carlo run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum McGains {
-    /// Designed as `ofpid gains design --settle S` does for the configuration (see `--settle`).
+    /// Designed as `ofpid gains design --settle S` does for the configuration (see `--settle`);
+    /// beyond two joints on sampled bounds, an estimate (NOT CERTIFIED).
     Designed,
-    /// The paper's gains (Ki = diag(150, 15)) with the configuration's setpoint.
+    /// The paper's gains (Ki = diag(150, 15)) with the configuration's setpoint (the paper's
+    /// two-link arm only).
     Paper,
-    /// The paper's other reading (Kp = diag(150, 15)) with the configuration's setpoint.
+    /// The paper's other reading (Kp = diag(150, 15)) with the configuration's setpoint (the
+    /// paper's two-link arm only).
     PaperKp150,
     /// The `[controller]` of the configuration (preset, `--config`, `--set`).
     Config,
@@ -295,7 +280,8 @@ impl McGains {
 
 #[derive(Debug, Args)]
 struct MonteCarloArgs {
-    /// The arm (and, with `--gains config`, the gains) to run.
+    /// The robot (and, with `--gains config`, the gains) to run: the arm or a URDF chain of
+    /// 1 to 12 joints.
     #[command(flatten)]
     source: Source,
     /// Gains to test.
@@ -353,19 +339,20 @@ struct MergeArgs {
 
 #[derive(Debug, Args)]
 struct TradeoffArgs {
-    /// The configuration to start from (arm, setpoint, start, sampling period).
+    /// The configuration to start from (robot, setpoint, start, sampling period).
     #[command(flatten)]
     source: Source,
-    /// Joint-1 stiffnesses Kp + Ki to try [N m/rad] (joint 2 keeps 155 or what (24) forces).
+    /// Stiffnesses Kp + Ki to try [N m/rad], one row each: a number K for every joint, or
+    /// one per joint as K1:K2:...:KN; (23)/(24) may raise them [default: joint 1 at 155, 500,
+    /// 1000, 1500, 2000, 2500, 3000, the other joints at the paper's 155].
     #[arg(
         long,
-        value_name = "K,...",
+        value_name = "K|K1:K2:...,...",
         value_delimiter = ',',
-        default_value = "155,500,1000,1500,2000,2500,3000",
-        value_parser = parse_positive,
+        value_parser = parse_stiffness_row,
         allow_hyphen_values = true
     )]
-    stiffness: Vec<f64>,
+    stiffness: Option<Vec<Values>>,
     /// Simulated time per case [s].
     #[arg(long, value_name = "S", default_value_t = 120.0, value_parser = parse_positive, allow_hyphen_values = true)]
     duration: f64,
@@ -448,6 +435,14 @@ impl Values {
     }
 }
 
+/// One row of `tradeoff --stiffness`: `K` or `K1:K2:...` (N m/rad).
+fn parse_stiffness_row(s: &str) -> Result<Values, String> {
+    s.split(':')
+        .map(parse_positive)
+        .collect::<Result<Vec<f64>, String>>()
+        .map(Values)
+}
+
 fn parse_values(s: &str) -> Result<Values, String> {
     let v: Vec<f64> = s
         .split(',')
@@ -485,10 +480,6 @@ pub fn run(args: &GainsArgs) -> anyhow::Result<ExitCode> {
         GainsCommand::Merge(a) => merge(a).map(|()| ExitCode::SUCCESS),
         GainsCommand::Tradeoff(a) => tradeoff(a).map(|()| ExitCode::SUCCESS),
     }
-}
-
-fn arm_of(params: &ArmParams) -> anyhow::Result<TwoLinkArm> {
-    TwoLinkArm::new(*params).map_err(|e| anyhow::anyhow!("[plant] {e}"))
 }
 
 /// Exit status of `check` and `design` when the verdict rests on a sampled estimate.
@@ -977,42 +968,103 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// What a Monte Carlo study runs, as its JSON-lines parts record it: two parts merge only if
-/// this and the [`MonteCarloSpec`] are equal.
+/// this, the joint count and the [`MonteCarloSpec`] are equal.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct McStudy {
+struct McStudy<const N: usize> {
     /// `--gains`: designed, paper, paper-kp150 or config.
     gains: String,
     /// `--settle` of the designed gains [s]; `null` for the others.
     settle: Option<f64>,
+    /// For designed gains on sampled bounds (three joints or more): what the bounds rest on
+    /// ([`Basis::label`]), so that every report says NOT CERTIFIED (estimate); else `null`.
+    estimate: Option<String>,
     /// The gains and setpoint run.
-    controller: RegulatorConfig<2>,
-    /// The arm.
-    plant: ArmParams,
+    controller: RegulatorConfig<N>,
+    /// The robot.
+    robot: McRobot,
+}
+
+/// The robot of a study.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+enum McRobot {
+    /// The paper's two-link arm: its parameters (Table I and `coulomb`).
+    Arm(ArmParams),
+    /// A URDF chain, known by its dynamics wherever its file lies.
+    Urdf {
+        /// [`shards::plant_fingerprint`] of the robot as configured.
+        fingerprint: String,
+        /// Whether it has Coulomb friction on some joint.
+        coulomb: bool,
+    },
+}
+
+impl McRobot {
+    fn of<const N: usize>(plant: &RobotPlant<N>) -> Self {
+        match plant.arm_params() {
+            Some(p) => McRobot::Arm(p),
+            None => {
+                let c = plant.coulomb_friction();
+                McRobot::Urdf {
+                    fingerprint: shards::plant_fingerprint(plant),
+                    coulomb: c
+                        .positive
+                        .iter()
+                        .chain(c.negative.iter())
+                        .any(|x| *x != 0.0),
+                }
+            }
+        }
+    }
+
+    fn coulomb(&self) -> bool {
+        match self {
+            McRobot::Arm(p) => p.coulomb,
+            McRobot::Urdf { coulomb, .. } => *coulomb,
+        }
+    }
+}
+
+/// `[a, b, ...]` with `prec` decimals.
+fn bracket(v: &[f64], prec: usize) -> String {
+    format!("[{}]", list(v, Some(prec)))
 }
 
 /// The first lines of the report: the gains and the settings.
-fn mc_header(study: &McStudy, spec: &MonteCarloSpec) -> String {
+fn mc_header<const N: usize>(study: &McStudy<N>, spec: &MonteCarloSpec) -> String {
     let k = &study.controller;
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "ofpid gains montecarlo: {} gains Kp = [{:.3}, {:.3}], Ki = [{:.3}, {:.3}], Kd = [{:.3}, {:.3}], A = [{:.2}, {:.2}], B = [{:.2}, {:.2}], lambda = {:.5}",
-        study.gains, k.kp[0], k.kp[1], k.ki[0], k.ki[1], k.kd[0], k.kd[1], k.a[0], k.a[1], k.b[0], k.b[1], k.lambda
+        "ofpid gains montecarlo: {} gains Kp = {}, Ki = {}, Kd = {}, A = {}, B = {}, lambda = {:.5}",
+        study.gains,
+        bracket(k.kp.as_slice(), 3),
+        bracket(k.ki.as_slice(), 3),
+        bracket(k.kd.as_slice(), 3),
+        bracket(k.a.as_slice(), 2),
+        bracket(k.b.as_slice(), 2),
+        k.lambda
     );
+    let robot = match study.robot {
+        McRobot::Arm(_) => String::new(),
+        McRobot::Urdf { .. } => format!(", URDF robot of {N} joint{}", plural(N)),
+    };
     let _ = writeln!(
         s,
-        "  {} runs, q0 uniform on [-pi, pi)^2, q0' uniform on [-{m}, {m}]^2 rad/s, seed {}, horizon {} s, substep {} s, q_d = [{:.4}, {:.4}] rad, Coulomb friction {}",
+        "  {} runs, q0 uniform on [-pi, pi)^{N}, q0' uniform on [-{m}, {m}]^{N} rad/s, seed {}, horizon {} s, substep {} s, q_d = {} rad, Coulomb friction {}{robot}",
         spec.runs,
         spec.seed,
         spec.horizon,
         spec.substep,
-        k.setpoint[0],
-        k.setpoint[1],
-        if study.plant.coulomb { "on" } else { "off" },
+        bracket(k.setpoint.as_slice(), 4),
+        if study.robot.coulomb() { "on" } else { "off" },
         m = spec.max_speed
     );
-    if study.plant.coulomb {
+    if let Some(label) = &study.estimate {
+        let _ = writeln!(s, "{}", estimate_note(label));
+    }
+    if study.robot.coulomb() {
         let _ = writeln!(
             s,
             "note: the proof leaves out Coulomb friction; with it a joint can stick short of q_d (--no-coulomb for the proof's model)"
@@ -1021,8 +1073,23 @@ fn mc_header(study: &McStudy, spec: &MonteCarloSpec) -> String {
     s
 }
 
+/// The label of gains designed on sampled bounds.
+fn estimate_note(label: &str) -> String {
+    format!(
+        "note: NOT CERTIFIED (estimate): the designed gains rest on sampled bounds ({label}): they meet (20)-(24) at the sampled states only, which proves nothing between them"
+    )
+}
+
+fn plural(n: usize) -> &'static str {
+    if n == 1 {
+        ""
+    } else {
+        "s"
+    }
+}
+
 /// The summary of a whole study: the same for one run and for merged parts.
-fn mc_summary(mc: &MonteCarlo<2>) -> String {
+fn mc_summary<const N: usize>(study: &McStudy<N>, mc: &MonteCarlo<N>) -> String {
     let spec = &mc.spec;
     let mut s = String::new();
     let _ = writeln!(
@@ -1034,28 +1101,36 @@ fn mc_summary(mc: &MonteCarlo<2>) -> String {
         let s0 = &r.result;
         let _ = writeln!(
             s,
-            "slowest converged: run {}, settles to {} rad at t = {:.2} s from q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s",
+            "slowest converged: run {}, settles to {} rad at t = {:.2} s from q0 = {} rad, q0' = {} rad/s",
             r.index,
             spec.tol,
             s0.settle.unwrap_or(f64::NAN),
-            s0.initial.q[0],
-            s0.initial.q[1],
-            s0.initial.dq[0],
-            s0.initial.dq[1]
+            bracket(s0.initial.q.as_slice(), 3),
+            bracket(s0.initial.dq.as_slice(), 3)
         );
     }
     for r in mc.failures().take(10) {
         let x = &r.result;
         let _ = writeln!(
             s,
-            "not converged: run {}, q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s, |dq| = {:.4} rad at t = {:.1} s",
-            r.index, x.initial.q[0], x.initial.q[1], x.initial.dq[0], x.initial.dq[1], x.final_error, x.stopped_at
+            "not converged: run {}, q0 = {} rad, q0' = {} rad/s, |dq| = {:.4} rad at t = {:.1} s",
+            r.index,
+            bracket(x.initial.q.as_slice(), 3),
+            bracket(x.initial.dq.as_slice(), 3),
+            x.final_error,
+            x.stopped_at
+        );
+    }
+    if study.estimate.is_some() {
+        let _ = writeln!(
+            s,
+            "gains: NOT CERTIFIED (estimate): designed on sampled bounds; the runs above are evidence, not a certificate"
         );
     }
     s
 }
 
-fn require_all(mc: &MonteCarlo<2>) -> anyhow::Result<()> {
+fn require_all<const N: usize>(mc: &MonteCarlo<N>) -> anyhow::Result<()> {
     let spec = &mc.spec;
     if !mc.all_converged() {
         bail!(
@@ -1070,12 +1145,12 @@ fn require_all(mc: &MonteCarlo<2>) -> anyhow::Result<()> {
 }
 
 /// Writes a part to `path` (`-`: stdout).
-fn write_jsonl(
+fn write_jsonl<const N: usize>(
     path: &Path,
-    study: &McStudy,
+    study: &McStudy<N>,
     spec: &MonteCarloSpec,
     shard: Shard,
-    runs: &[studies::MonteCarloRun<2>],
+    runs: &[studies::MonteCarloRun<N>],
 ) -> anyhow::Result<()> {
     let r = if path == Path::new("-") {
         shards::write_part(std::io::stdout().lock(), study, spec, shard, runs)
@@ -1097,29 +1172,66 @@ fn report(to_stderr: bool, text: &str) {
     }
 }
 
-fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
-    let base = a.source.load_arm("montecarlo")?;
-    let arm = arm_of(&base.plant.arm())?;
-    let setpoint = |mut c: RegulatorConfig<2>| {
-        c.setpoint = base.controller.setpoint;
-        c
+/// The paper's gains (two joints) as the regulator of the `N`-joint robot, with the
+/// configuration's setpoint; refused unless the robot is the paper's two-link arm.
+fn paper_gains<const N: usize>(
+    gains: McGains,
+    paper: RegulatorConfig<2>,
+    base: &Config<N>,
+    plant: &RobotPlant<N>,
+) -> anyhow::Result<RegulatorConfig<N>> {
+    let robot = match plant.arm_params() {
+        Some(_) => None,
+        None => Some(format!("a URDF robot of {N} joint{}", plural(N))),
     };
+    let refused = |robot: String| {
+        anyhow::anyhow!(
+            "--gains {}: the paper's gains are for its two-link arm; this configuration is {robot}: use `--gains config` (the configuration's [controller]) or `--gains designed`",
+            gains.name()
+        )
+    };
+    if let Some(r) = robot {
+        return Err(refused(r));
+    }
+    // N is 2 here (the arm is only built with two joints): the same values, as RegulatorConfig<N>
+    let value = serde_json::to_value(paper).context("paper gains")?;
+    let mut c: RegulatorConfig<N> =
+        serde_json::from_value(value).map_err(|_| refused(format!("of {N} joint{}", plural(N))))?;
+    c.setpoint = base.controller.setpoint;
+    Ok(c)
+}
+
+fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
+    let n = a.source.joints()?;
+    ofpid_setup::dispatch_joints!(n, montecarlo_joints(a), bad_joints(n))
+}
+
+fn montecarlo_joints<const N: usize>(a: &MonteCarloArgs) -> anyhow::Result<()> {
+    let setup = a.source.load::<N>()?;
+    let base = setup.config();
+    let plant = setup.plant();
+    let mut estimate = None;
     let cfg = match a.gains {
-        McGains::Paper => setpoint(RegulatorConfig::paper()),
-        McGains::PaperKp150 => setpoint(RegulatorConfig::paper_kp150()),
+        McGains::Paper => paper_gains(a.gains, RegulatorConfig::paper(), base, plant)?,
+        McGains::PaperKp150 => paper_gains(a.gains, RegulatorConfig::paper_kp150(), base, plant)?,
         McGains::Config => base.controller,
         McGains::Designed => {
-            let w = wishes_of(&base);
-            let r = bounds::design_for_settling(&arm, &w, a.settle, &base.simulation, 91)
+            let w = wishes_of(base);
+            let sampling = Sampling::new(91);
+            let r = bounds::design_for_settling(plant, &w, a.settle, &base.simulation, sampling)
                 .context("design")?;
+            if r.design.conditions.evidence == Evidence::Estimate {
+                estimate = Some(sampling.basis::<N>().label());
+            }
             r.design.config
         }
     };
     let study = McStudy {
         gains: a.gains.name(),
         settle: (a.gains == McGains::Designed).then_some(a.settle),
+        estimate,
         controller: cfg,
-        plant: base.plant.arm(),
+        robot: McRobot::of(plant),
     };
     let spec = MonteCarloSpec {
         runs: a.runs,
@@ -1138,7 +1250,7 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let runs = studies::monte_carlo_runs(&cfg, &arm, &spec, indices, &|| bar.inc(1));
+    let runs = studies::monte_carlo_runs(&cfg, plant, &spec, indices, &|| bar.inc(1));
     bar.finish_and_clear();
     let runs = runs.map_err(|e| anyhow::anyhow!("{e}"))?;
     if let Some(path) = &a.jsonl {
@@ -1167,24 +1279,42 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let mc = MonteCarlo::from_runs(spec, runs);
-    report(to_stderr, &mc_summary(&mc));
+    report(to_stderr, &mc_summary(&study, &mc));
     if a.require_all {
         require_all(&mc)?;
     }
     Ok(())
 }
 
+/// A part to read: its name and its lines.
+type PartInput = (String, Box<dyn std::io::BufRead>);
+
+fn open_part(path: &Path) -> anyhow::Result<PartInput> {
+    let name = path.display().to_string();
+    let input: Box<dyn std::io::BufRead> = if path == Path::new("-") {
+        Box::new(std::io::stdin().lock())
+    } else {
+        let file = std::fs::File::open(path).with_context(|| format!("{name}: cannot open"))?;
+        Box::new(BufReader::new(file))
+    };
+    Ok((name, input))
+}
+
 fn merge(a: &MergeArgs) -> anyhow::Result<()> {
-    let mut parts: Vec<Part<McStudy, 2>> = Vec::new();
-    for path in &a.parts {
-        let name = path.display().to_string();
-        let part = if path == Path::new("-") {
-            shards::read_part(&name, std::io::stdin().lock())?
-        } else {
-            let file = std::fs::File::open(path).with_context(|| format!("{name}: cannot open"))?;
-            shards::read_part(&name, BufReader::new(file))?
-        };
-        parts.push(part);
+    // the first part's study record gives the joint count every part must have
+    let (name, input) = open_part(&a.parts[0])?;
+    let (n, input) = shards::part_joints(&name, input)?;
+    let first: PartInput = (name, Box::new(input));
+    ofpid_setup::dispatch_joints!(n, merge_joints(a, first), bad_joints(n))
+}
+
+fn merge_joints<const N: usize>(a: &MergeArgs, first: PartInput) -> anyhow::Result<()> {
+    let mut parts: Vec<Part<McStudy<N>, N>> = Vec::new();
+    let (name, input) = first;
+    parts.push(shards::read_part(&name, input)?);
+    for path in &a.parts[1..] {
+        let (name, input) = open_part(path)?;
+        parts.push(shards::read_part(&name, input)?);
     }
     let n = parts.len();
     let (study, mc) = shards::merge(parts)?;
@@ -1194,7 +1324,7 @@ fn merge(a: &MergeArgs) -> anyhow::Result<()> {
     }
     eprintln!("merged {n} parts of {} runs", mc.spec.runs);
     report(to_stderr, &mc_header(&study, &mc.spec));
-    report(to_stderr, &mc_summary(&mc));
+    report(to_stderr, &mc_summary(&study, &mc));
     if a.require_all {
         require_all(&mc)?;
     }
@@ -1202,71 +1332,105 @@ fn merge(a: &MergeArgs) -> anyhow::Result<()> {
 }
 
 fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
-    let base = a.source.load_arm("tradeoff")?;
-    if a.stiffness.is_empty() {
+    let n = a.source.joints()?;
+    ofpid_setup::dispatch_joints!(n, tradeoff_joints(a), bad_joints(n))
+}
+
+/// The wished stiffness of each row: `--stiffness` (a number for every joint, or one per
+/// joint), or by default joint 1 at 155 ... 3000 N m/rad and the others at the paper's 155.
+fn tradeoff_rows<const N: usize>(a: &TradeoffArgs) -> anyhow::Result<Vec<Vector<N>>> {
+    let Some(rows) = &a.stiffness else {
+        return Ok(DEFAULT_TRADEOFF
+            .iter()
+            .map(|&k1| Vector::<N>::from_fn(|j, _| if j == 0 { k1 } else { 155.0 }))
+            .collect());
+    };
+    if rows.is_empty() {
         bail!("--stiffness: want at least one stiffness");
     }
-    let arm = arm_of(&base.plant.arm())?;
-    let w0 = wishes_of(&base);
+    rows.iter()
+        .map(|r| match r.0.as_slice() {
+            [k] => Ok(Vector::<N>::repeat(*k)),
+            v if v.len() == N => Ok(Vector::<N>::from_column_slice(v)),
+            v => bail!(
+                "--stiffness: {} has {} values, expected {N} (one per joint, as K1:K2:...) or one for every joint",
+                v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(":"),
+                v.len()
+            ),
+        })
+        .collect()
+}
+
+/// Joint 1's stiffness in the rows of `tradeoff` without `--stiffness` [N m/rad].
+const DEFAULT_TRADEOFF: [f64; 7] = [155.0, 500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0];
+
+fn tradeoff_joints<const N: usize>(a: &TradeoffArgs) -> anyhow::Result<()> {
+    let wished = tradeoff_rows::<N>(a)?;
+    let setup = a.source.load::<N>()?;
+    let base = setup.config();
+    let plant = setup.plant();
+    let w0 = wishes_of(base);
     let mut settings = base.simulation;
     settings.duration = a.duration;
     if let Some(h) = a.substep {
         settings = settings.fixed_rk4(h);
     }
+    let sampling = Sampling::new(91);
+    let estimate = !sampling.basis::<N>().is_certificate();
     println!(
-        "ofpid gains tradeoff: certified gains for q_d = [{:.4}, {:.4}] rad from q0 = [{:.4}, {:.4}] rad, {} s simulated on [plant] (Coulomb friction {})",
-        w0.setpoint[0],
-        w0.setpoint[1],
-        w0.initial_q[0],
-        w0.initial_q[1],
+        "ofpid gains tradeoff: {} for q_d = {} rad from q0 = {} rad, {} s simulated on [plant] (Coulomb friction {})",
+        if estimate {
+            "gains designed on sampled bounds (NOT CERTIFIED (estimate))"
+        } else {
+            "certified gains"
+        },
+        bracket(w0.setpoint.as_slice(), 4),
+        bracket(w0.initial_q.as_slice(), 4),
         a.duration,
         if base.plant.coulomb { "on" } else { "off" }
     );
-    let bar = ProgressBar::new(a.stiffness.len() as u64);
-    let wished: Vec<Vector<2>> = a
-        .stiffness
-        .iter()
-        .map(|&k1| Vector::<2>::new(k1, 155.0))
-        .collect();
-    let rows = studies::tradeoff(&arm, &w0, &wished, &settings, 91, &|| bar.inc(1));
+    let bar = ProgressBar::new(wished.len() as u64);
+    let rows = studies::tradeoff(plant, &w0, &wished, &settings, 91, &|| bar.inc(1));
     bar.finish_and_clear();
     let rows = rows.context("design")?;
-    println!(
-        "{:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>5}",
-        "K1",
-        "K2",
-        "Kp1",
-        "Kp2",
-        "peak1 Nm",
-        "peak2 Nm",
-        "ts1 10m",
-        "ts2 10m",
-        "ts1 1m",
-        "ts2 1m",
-        "cert"
-    );
+    let mut head: Vec<String> = Vec::new();
+    let cols: [(&str, &str, usize); 5] = [
+        ("K", "", 8),
+        ("Kp", "", 8),
+        ("peak", " Nm", 9),
+        ("ts", " 10m", 8),
+        ("ts", " 1m", 8),
+    ];
+    for (name, unit, w) in cols {
+        for j in 1..=N {
+            head.push(format!("{:>w$}", format!("{name}{j}{unit}")));
+        }
+    }
+    head.push(format!("{:>5}", "cert"));
+    println!("{}", head.join(" "));
     let t = |x: Option<f64>| x.map_or("never".to_string(), |t| format!("{t:.2}"));
     for r in &rows {
         let (m, c) = (&r.metrics, &r.design.config);
-        println!(
-            "{:>8.0} {:>8.0} {:>8.1} {:>8.1} {:>9.0} {:>9.0} {:>8} {:>8} {:>8} {:>8} {:>5}",
-            c.kp[0] + c.ki[0],
-            c.kp[1] + c.ki[1],
-            c.kp[0],
-            c.kp[1],
-            m.peak_torque[0],
-            m.peak_torque[1],
-            t(m.settling_10mrad[0]),
-            t(m.settling_10mrad[1]),
-            t(m.settling_1mrad[0]),
-            t(m.settling_1mrad[1]),
-            if r.design.conditions.certified() {
-                "yes"
-            } else {
-                "NO"
-            }
-        );
+        let mut cells: Vec<String> = Vec::new();
+        cells.extend((0..N).map(|j| format!("{:>8.0}", c.kp[j] + c.ki[j])));
+        cells.extend((0..N).map(|j| format!("{:>8.1}", c.kp[j])));
+        cells.extend((0..N).map(|j| format!("{:>9.0}", m.peak_torque[j])));
+        cells.extend((0..N).map(|j| format!("{:>8}", t(m.settling_10mrad[j]))));
+        cells.extend((0..N).map(|j| format!("{:>8}", t(m.settling_1mrad[j]))));
+        let cert = match Verdict::of(&r.design.conditions) {
+            Verdict::Certified => "yes",
+            Verdict::Estimate => "est",
+            Verdict::Fails => "NO",
+        };
+        cells.push(format!("{cert:>5}"));
+        println!("{}", cells.join(" "));
     }
     println!("(K = Kp + Ki in N m/rad; ts = settling time in s to 0.01 / 0.001 rad; lambda is fixed by (20))");
+    if estimate {
+        println!(
+            "(est: NOT CERTIFIED (estimate): {N} joints are too many for a grid over the torus; each row meets (20)-(24) at the sampled states only ({}), which proves nothing between them)",
+            sampling.basis::<N>().label()
+        );
+    }
     Ok(())
 }

@@ -4,26 +4,31 @@
 //! * [`Shard`] `K/N` (0-based `K < N`) holds the runs `i` with `i mod N = K`. Run `i` draws its
 //!   initial state from [`run_seed`]`(seed, i)` only, so the shards of a study together
 //!   compute exactly the runs of one unsharded study, on any machines, in any order.
-//! * [`write_part`] writes a part as JSON lines: a `study` record (the format, the shard, the
-//!   [`MonteCarloSpec`] and the caller's description of what is studied, e.g. the gains and
-//!   the arm), one `run` record per run ([`RunRecord`]), and an `end` record with the number
-//!   of runs (its absence means the writer did not finish).
-//! * [`read_part`] reads one back; [`merge`] checks that the parts are of one study and hold
-//!   every run exactly once, and rebuilds the [`MonteCarlo`] result.
+//! * [`write_part`] writes a part as JSON lines: a `study` record (the format, the joint count
+//!   `N`, the shard, the [`MonteCarloSpec`] and the caller's description of what is studied,
+//!   e.g. the gains and the robot), one `run` record per run ([`RunRecord`]), and an `end`
+//!   record with the number of runs (its absence means the writer did not finish).
+//! * [`part_joints`] reads the joint count of a part before its runs, so that a caller can
+//!   pick the `N` to read it with; [`read_part`] reads one back (refusing a part of another
+//!   joint count); [`merge`] checks that the parts are of one study and hold every run
+//!   exactly once, and rebuilds the [`MonteCarlo`] result.
+//! * [`plant_fingerprint`] identifies a robot by its dynamics, for a study description that
+//!   must not depend on where the robot's file lies.
 //!
 //! Numbers are written so that they read back bit-equal: finite `f64` as JSON numbers
 //! (shortest round-trip form), non-finite ones as the strings `"NaN"`, `"inf"`, `"-inf"`.
 
 use crate::studies::{run_seed, ConvergenceRun, MonteCarlo, MonteCarloRun, MonteCarloSpec};
-use ofpid_plant::{PlantState, Vector};
+use ofpid_plant::{Plant, PlantState, Vector};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::fmt;
-use std::io::{BufRead, Write};
+use std::io::{BufRead, Cursor, Read, Write};
 use std::str::FromStr;
 
-/// The `format` of the `study` record of the parts this version writes and reads.
-pub const FORMAT: &str = "ofpid-gains-montecarlo/1";
+/// The `format` of the `study` record of the parts this version writes and reads (`/2`: the
+/// record names the joint count).
+pub const FORMAT: &str = "ofpid-gains-montecarlo/2";
 
 /// Part `index` of `count` of a study: the runs `i` with `i mod count = index`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -153,6 +158,8 @@ pub enum Record<S> {
     Study {
         /// [`FORMAT`].
         format: String,
+        /// Joint count `N` of the robot: every run has `N` positions and velocities.
+        joints: usize,
         /// Which runs the part holds.
         shard: Shard,
         /// The study's settings (the same in every part).
@@ -235,6 +242,16 @@ pub enum MergeError {
         /// What is wrong.
         what: String,
     },
+    /// The part is of a robot of another joint count.
+    #[error("{part}: a study of {found} joints, not {expected} as the first part: parts of different robots do not merge")]
+    Joints {
+        /// The part's name.
+        part: String,
+        /// Its joint count.
+        found: usize,
+        /// The joint count asked for (that of the first part).
+        expected: usize,
+    },
     /// No parts were given.
     #[error("no parts to merge")]
     NoParts,
@@ -245,7 +262,7 @@ pub enum MergeError {
         first: String,
         /// The other part's name.
         part: String,
-        /// `"settings (spec)"` or `"gains, arm or setpoint (study)"`.
+        /// `"settings (spec)"` or `"gains, robot or setpoint (study)"`.
         what: &'static str,
     },
     /// A run is in two parts (or twice in one).
@@ -285,6 +302,7 @@ pub fn write_part<S: Serialize, W: Write, const N: usize>(
     };
     line(&Record::Study {
         format: FORMAT.to_string(),
+        joints: N,
         shard,
         spec: *spec,
         study,
@@ -322,6 +340,19 @@ pub fn read_part<S: DeserializeOwned, R: BufRead, const N: usize>(
                 what: format!("line {line}: records after the end record (of {n} runs)"),
             });
         }
+        if header.is_none() {
+            // the format and the joint count first: a study record of another format or of
+            // another N is refused by name, not as a record that does not parse
+            if let Some(joints) = study_head(name, line, &text)? {
+                if joints != N {
+                    return Err(MergeError::Joints {
+                        part: part(),
+                        found: joints,
+                        expected: N,
+                    });
+                }
+            }
+        }
         let rec: Record<S> = serde_json::from_str(&text).map_err(|e| MergeError::Parse {
             part: part(),
             line,
@@ -330,19 +361,10 @@ pub fn read_part<S: DeserializeOwned, R: BufRead, const N: usize>(
         match (rec, &header) {
             (
                 Record::Study {
-                    format,
-                    shard,
-                    spec,
-                    study,
+                    shard, spec, study, ..
                 },
                 None,
             ) => {
-                if format != FORMAT {
-                    return Err(MergeError::Header {
-                        part: part(),
-                        what: format!("format {format:?}, this ofpid reads {FORMAT:?}"),
-                    });
-                }
                 if Shard::new(shard.index, shard.count).is_none() {
                     return Err(MergeError::Header {
                         part: part(),
@@ -422,6 +444,111 @@ pub fn read_part<S: DeserializeOwned, R: BufRead, const N: usize>(
     })
 }
 
+/// The first fields of a record: enough to tell a study record, its format and its `N`.
+#[derive(Deserialize)]
+struct Head {
+    record: String,
+    format: Option<String>,
+    joints: Option<usize>,
+}
+
+/// The joint count of `text` (line `line` of part `name`) if it is a study record of
+/// [`FORMAT`]; `None` if it is another record; an error if it is no record, a study record
+/// of another format, or one without a joint count.
+fn study_head(name: &str, line: usize, text: &str) -> Result<Option<usize>, MergeError> {
+    let head: Head = serde_json::from_str(text).map_err(|e| MergeError::Parse {
+        part: name.to_string(),
+        line,
+        message: e.to_string(),
+    })?;
+    if head.record != "study" {
+        return Ok(None);
+    }
+    let format = head.format.unwrap_or_default();
+    if format != FORMAT {
+        return Err(MergeError::Header {
+            part: name.to_string(),
+            what: format!("format {format:?}, this ofpid reads {FORMAT:?}"),
+        });
+    }
+    head.joints.map(Some).ok_or_else(|| MergeError::Header {
+        part: name.to_string(),
+        what: "the study record has no joint count".to_string(),
+    })
+}
+
+/// A part whose first lines were read ahead ([`part_joints`]): those lines, then the rest.
+pub type Replayed<R> = std::io::Chain<Cursor<Vec<u8>>, R>;
+
+/// The joint count `N` of a part, from its study record (the first record), and the part
+/// again, whole, to read with [`read_part`]`::<_, _, N>` (the lines read here come first).
+pub fn part_joints<R: BufRead>(
+    name: &str,
+    mut input: R,
+) -> Result<(usize, Replayed<R>), MergeError> {
+    let mut seen = Vec::new();
+    let mut line = 0;
+    loop {
+        let mut text = String::new();
+        let n = input
+            .read_line(&mut text)
+            .map_err(|source| MergeError::Io {
+                part: name.to_string(),
+                source,
+            })?;
+        line += 1;
+        seen.extend_from_slice(text.as_bytes());
+        if n == 0 {
+            return Err(MergeError::Header {
+                part: name.to_string(),
+                what: "empty: no study record".to_string(),
+            });
+        }
+        if text.trim().is_empty() {
+            continue;
+        }
+        return match study_head(name, line, text.trim_end())? {
+            Some(joints) => Ok((joints, Cursor::new(seen).chain(input))),
+            None => Err(MergeError::Header {
+                part: name.to_string(),
+                what: "the first record is not the study record".to_string(),
+            }),
+        };
+    }
+}
+
+/// An identity of `plant` by its dynamics: a 64-bit FNV-1a hash (16 hex digits) of the bits
+/// of `M(q)`, `C(q, dq) dq`, `G(q)`, `U(q)`, the viscous and the Coulomb friction at a few
+/// fixed states. Two robots that simulate alike give the same value wherever their files
+/// lie; a changed mass, link, damping or friction changes it.
+pub fn plant_fingerprint<P: Plant<N>, const N: usize>(plant: &P) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |x: f64| {
+        for b in x.to_bits().to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    eat(N as f64);
+    plant.viscous_friction().iter().for_each(|&x| eat(x));
+    let c = plant.coulomb_friction();
+    c.positive
+        .iter()
+        .chain(c.negative.iter())
+        .for_each(|&x| eat(x));
+    for i in 0..4 {
+        let x = crate::studies::run_initial_state::<N>(run_seed(0x0f91d, i), 2.0);
+        plant.mass_matrix(&x.q).iter().for_each(|&v| eat(v));
+        plant
+            .coriolis_torque(&x.q, &x.dq)
+            .iter()
+            .for_each(|&v| eat(v));
+        plant.gravity(&x.q).iter().for_each(|&v| eat(v));
+        eat(plant.potential_energy(&x.q));
+    }
+    format!("{h:016x}")
+}
+
 /// Merges parts of one study into its result: every part must have the same spec and study
 /// description, and together they must hold every run `0..spec.runs` exactly once. The
 /// result equals what [`crate::monte_carlo`] returns for the whole study.
@@ -452,7 +579,7 @@ pub fn merge<S: PartialEq, const N: usize>(
         let what = if p.spec != spec {
             Some("settings (spec)")
         } else if p.study != first.study {
-            Some("gains, arm or setpoint (study)")
+            Some("gains, robot or setpoint (study)")
         } else {
             None
         };
@@ -688,5 +815,79 @@ mod tests {
         ));
         assert!(matches!(read(lines[1]), Err(MergeError::Header { .. })));
         assert!(matches!(read(""), Err(MergeError::Header { .. })));
+    }
+
+    #[test]
+    fn three_joint_parts_carry_their_joint_count_and_merge_only_with_their_own() {
+        use crate::studies::tests::{three_joint_gains, three_joint_plant};
+        let plant = three_joint_plant();
+        let cfg = three_joint_gains();
+        let spec = MonteCarloSpec {
+            runs: 5,
+            seed: 2,
+            max_speed: 2.0,
+            horizon: 0.5,
+            ..MonteCarloSpec::default()
+        };
+        let whole = monte_carlo(&cfg, &plant, &spec, &|| ()).unwrap();
+        let texts: Vec<Vec<u8>> = (0..2)
+            .map(|k| {
+                let shard = Shard::new(k, 2).unwrap();
+                let runs = monte_carlo_runs(&cfg, &plant, &spec, shard.indices(5), &|| ()).unwrap();
+                let mut buf = Vec::new();
+                write_part(&mut buf, &"three".to_string(), &spec, shard, &runs).unwrap();
+                buf
+            })
+            .collect();
+        let first = String::from_utf8(texts[0].clone()).unwrap();
+        assert!(first.starts_with(&format!(
+            "{{\"record\":\"study\",\"format\":\"{FORMAT}\",\"joints\":3,"
+        )));
+        // the joint count is read first; the part then reads whole, blank lines included
+        let padded = [b"\n".as_slice(), &texts[0]].concat();
+        let (n, again) = part_joints("p0", padded.as_slice()).unwrap();
+        assert_eq!(n, 3);
+        let p0 = read_part::<String, _, 3>("p0", again).unwrap();
+        let p1 = read_part::<String, _, 3>("p1", texts[1].as_slice()).unwrap();
+        let (_, merged) = merge(vec![p1, p0.clone()]).unwrap();
+        assert_eq!(merged, whole);
+        // read as another joint count: refused by name, not as a record that does not parse
+        let e = read_part::<String, _, 2>("p1", texts[1].as_slice()).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                MergeError::Joints {
+                    found: 3,
+                    expected: 2,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(
+            e.to_string().contains("p1: a study of 3 joints, not 2"),
+            "{e}"
+        );
+        // a part of the previous format is named as such
+        let old = first.replacen(FORMAT, "ofpid-gains-montecarlo/1", 1);
+        let e = part_joints("old", old.as_bytes()).unwrap_err();
+        assert!(e.to_string().contains("this ofpid reads"), "{e}");
+        assert!(part_joints("e", "\n\n".as_bytes()).is_err());
+    }
+
+    #[test]
+    fn the_fingerprint_tells_robots_apart_and_not_copies() {
+        use crate::studies::tests::three_joint_plant;
+        let a = three_joint_plant();
+        assert_eq!(plant_fingerprint(&a), plant_fingerprint(&a.clone()));
+        assert_eq!(plant_fingerprint(&a).len(), 16);
+        let damped = a
+            .clone()
+            .with_damping(Vector::<3>::new(2.0, 1.75, 9.0))
+            .unwrap();
+        assert_ne!(plant_fingerprint(&a), plant_fingerprint(&damped));
+        let arm = paper_arm_without_coulomb();
+        let with = ofpid_plant::TwoLinkArm::paper();
+        assert_ne!(plant_fingerprint(&arm), plant_fingerprint(&with));
     }
 }

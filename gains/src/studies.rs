@@ -374,9 +374,97 @@ where
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::bounds::paper_arm_without_coulomb;
+    use crate::sampling::Evidence;
+    use ofpid_plant::{ChainSpec, UrdfChain, UrdfPlant};
+
+    /// The first three joints of plant-model/data/six.urdf (a made-up arm, every joint
+    /// damped), without Coulomb friction.
+    pub(crate) fn three_joint_plant() -> UrdfPlant<3> {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../plant-model/data/six.urdf");
+        let spec = ChainSpec {
+            base: None,
+            tip: Some("l2".to_string()),
+        };
+        UrdfPlant::<3>::new(&UrdfChain::from_file(path, &spec).unwrap()).unwrap()
+    }
+
+    /// Gains for [`three_joint_plant`] designed on sampled bounds (three joints: an estimate).
+    pub(crate) fn three_joint_gains() -> RegulatorConfig<3> {
+        let plant = three_joint_plant();
+        let mut w = Wishes::new(Vector::<3>::new(0.3, -0.2, 0.4), Vector::<3>::repeat(1.0));
+        w.stiffness = Some(Vector::<3>::repeat(80.0));
+        let (_, d) = crate::bounds::design_plant(&plant, &w, 91).unwrap();
+        assert_eq!(d.conditions.evidence, Evidence::Estimate);
+        d.config
+    }
+
+    #[test]
+    fn monte_carlo_of_three_joints_draws_three_joint_states_on_any_thread_count() {
+        let plant = three_joint_plant();
+        let cfg = three_joint_gains();
+        let spec = MonteCarloSpec {
+            runs: 4,
+            seed: 5,
+            max_speed: 2.0,
+            horizon: 1.0,
+            ..MonteCarloSpec::default()
+        };
+        let on = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| monte_carlo(&cfg, &plant, &spec, &|| ()).unwrap())
+        };
+        let one = on(1);
+        assert_eq!(one, on(2));
+        assert_eq!(one.runs.len(), 4);
+        for (i, r) in one.runs.iter().enumerate() {
+            assert_eq!(r.seed, run_seed(5, i));
+            let x = r.result.initial;
+            assert_eq!(x, run_initial_state::<3>(r.seed, 2.0));
+            assert!(x
+                .q
+                .iter()
+                .all(|q| (-std::f64::consts::PI..std::f64::consts::PI).contains(q)));
+            assert!(x.dq.iter().all(|v| v.abs() <= 2.0));
+            // one second of a slow integral: a finite error and a torque were computed
+            assert!(r.result.final_error.is_finite() && r.result.peak_torque > 0.0);
+        }
+        // three joints of one seed are three draws, not two padded
+        assert_ne!(one.runs[0].result.initial.q[2], 0.0);
+        assert_ne!(one.runs[0].result.initial.q, one.runs[1].result.initial.q);
+    }
+
+    #[test]
+    fn tradeoff_of_three_joints_gives_rows_on_sampled_bounds() {
+        let plant = three_joint_plant();
+        let w = Wishes::new(Vector::<3>::new(0.3, -0.2, 0.4), Vector::<3>::repeat(1.0));
+        let wished = [
+            Vector::<3>::repeat(60.0),
+            Vector::<3>::new(60.0, 90.0, 120.0),
+        ];
+        let settings = SimSettings::<3> {
+            duration: 1.0,
+            ..SimSettings::default()
+        };
+        let rows = tradeoff(&plant, &w, &wished, &settings, 91, &|| ()).unwrap();
+        assert_eq!(rows.len(), 2);
+        for (r, k) in rows.iter().zip(&wished) {
+            assert_eq!(r.stiffness, *k);
+            assert_eq!(r.design.conditions.evidence, Evidence::Estimate);
+            let c = &r.design.config;
+            // the stiffness is the wish, or raised where (23)/(24) force it
+            for j in 0..3 {
+                assert!(c.kp[j] + c.ki[j] >= k[j] - 1e-9, "{r:?}");
+            }
+            assert!(r.metrics.peak_torque.iter().all(|t| *t > 0.0));
+        }
+        assert_ne!(rows[0].design.config.kp, rows[1].design.config.kp);
+    }
 
     #[test]
     fn convergence_run_converges_and_does_not_depend_on_the_substep() {

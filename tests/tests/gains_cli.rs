@@ -165,7 +165,7 @@ fn merge_refuses_missing_duplicated_cut_and_mixed_parts() {
     refused(&["a0.jsonl", "seed4.jsonl"], "its settings (spec) differ");
     refused(
         &["a0.jsonl", "kp150.jsonl"],
-        "its gains, arm or setpoint (study) differ",
+        "its gains, robot or setpoint (study) differ",
     );
     let text = std::fs::read_to_string(dir.join("a1.jsonl")).unwrap();
     let cut: Vec<&str> = text.lines().take(2).collect();

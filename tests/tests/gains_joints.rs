@@ -9,7 +9,9 @@
 //!   counted against its four joints;
 //! * the paper's arm written as a URDF (`plant-model/data/arm2.urdf`): two joints, so the
 //!   grid is certified and the conditions are those of the arm itself;
-//! * `montecarlo` and `tradeoff` refuse anything but the two-link arm with a sentence.
+//! * `montecarlo` (sharded and merged too) and `tradeoff` run URDF robots of 3 and 4 joints,
+//!   reporting every joint and labelling designed gains as estimates; `--gains paper` is
+//!   refused for anything but the paper's arm (issue 19).
 
 use ofpid_tests::{run_expecting, scratch_dir};
 use std::path::Path;
@@ -309,34 +311,345 @@ fn the_arm_as_a_urdf_is_certified_on_the_grid_like_the_arm() {
     }
 }
 
-#[test]
-fn montecarlo_and_tradeoff_refuse_other_robots() {
-    let dir = scratch_dir("gains-joints-refuse");
+/// The first three (or `tip`-many) joints of six.urdf in `dir`, as `name`: a URDF robot
+/// with small uniform gains.
+fn sub_chain(dir: &Path, name: &str, tip: &str, setpoint: &[f64]) {
     std::fs::write(dir.join("six.urdf"), six_joint_urdf()).unwrap();
-    std::fs::write(
-        dir.join("six.toml"),
-        config("six.urdf", &[0.0, 0.1, 0.2, 0.3, 0.4, 0.5]),
-    )
-    .unwrap();
-    for cmd in ["montecarlo", "tradeoff"] {
-        let e = run_expecting(&["gains", cmd, "--config", "six.toml"], &dir, 1);
+    let text = config("six.urdf", setpoint).replace(
+        "coulomb = false\n",
+        &format!("coulomb = false\ntip_link = {tip:?}\n"),
+    );
+    std::fs::write(dir.join(name), text).unwrap();
+}
+
+/// The numbers of every `[...]` after `prefix` on the lines that have it.
+fn vectors_after(text: &str, prefix: &str) -> Vec<Vec<f64>> {
+    text.lines()
+        .filter(|l| l.contains(prefix))
+        .map(|l| bracket_after(l, prefix))
+        .collect()
+}
+
+#[test]
+fn montecarlo_runs_a_urdf_robot_and_reports_every_joint() {
+    let dir = scratch_dir("gains-joints-mc3");
+    sub_chain(&dir, "three.toml", "l2", &[0.3, -0.2, 0.4]);
+    let out = run_expecting(
+        &[
+            "gains",
+            "montecarlo",
+            "--config",
+            "three.toml",
+            "--gains",
+            "config",
+            "--runs",
+            "6",
+            "--horizon",
+            "30",
+            "--max-speed",
+            "2",
+            "--tol",
+            "0.01",
+            "--jsonl",
+            "runs.jsonl",
+        ],
+        &dir,
+        0,
+    );
+    let text = stdout(&out);
+    // the configured gains and setpoint, three of each; states drawn on the 3-torus
+    assert_eq!(
+        bracket_after(&text, "Kp = ["),
+        vec![20.0, 20.0, 20.0],
+        "{text}"
+    );
+    assert_eq!(bracket_after(&text, "q_d = ["), vec![0.3, -0.2, 0.4]);
+    assert!(
+        text.contains("q0 uniform on [-pi, pi)^3, q0' uniform on [-2, 2]^3 rad/s"),
+        "{text}"
+    );
+    assert!(text.contains("URDF robot of 3 joints"), "{text}");
+    // the summary counts what the runs say, and names each reported run's three joints
+    let runs: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("runs.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .filter(|r: &serde_json::Value| r["record"] == "run")
+        .collect();
+    assert_eq!(runs.len(), 6);
+    let converged = runs.iter().filter(|r| r["converged"] == true).count();
+    assert!(
+        text.contains(&format!(
+            "montecarlo: runs=6 converged={converged} tol=0.01"
+        )),
+        "{text}"
+    );
+    let reported = vectors_after(&text, "q0 = [");
+    assert!(!reported.is_empty(), "{text}");
+    for q0 in reported.iter().chain(&vectors_after(&text, "q0' = [")) {
+        assert_eq!(q0.len(), 3, "{text}");
+    }
+    for r in &runs {
+        assert_eq!(r["q0"].as_array().unwrap().len(), 3);
+        assert_eq!(r["dq0"].as_array().unwrap().len(), 3);
+    }
+    // these gains bring every state of this study to 0.01 rad within 30 s
+    assert!(converged > 0, "{text}");
+    {
+        let slow = text
+            .lines()
+            .find(|l| l.starts_with("slowest converged: run "))
+            .unwrap_or_else(|| panic!("{text}"));
+        let index: usize = slow["slowest converged: run ".len()..]
+            .split(',')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap();
+        let q0: Vec<f64> = runs[index]["q0"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let shown = bracket_after(slow, "q0 = [");
+        for (a, b) in q0.iter().zip(&shown) {
+            assert!((a - b).abs() <= 5e-4, "{slow} vs {q0:?}");
+        }
+    }
+
+    // designed gains on three joints rest on sampled bounds: the header and the summary say so
+    let out = stdout(&run_expecting(
+        &[
+            "gains",
+            "montecarlo",
+            "--config",
+            "three.toml",
+            "--runs",
+            "2",
+            "--horizon",
+            "2",
+            "--max-speed",
+            "1",
+        ],
+        &dir,
+        0,
+    ));
+    assert!(
+        out.starts_with("ofpid gains montecarlo: designed gains Kp = ["),
+        "{out}"
+    );
+    assert!(
+        out.contains("note: NOT CERTIFIED (estimate): the designed gains rest on sampled bounds (sampled estimate (NOT a certificate), 2000 random states, seed 1)"),
+        "{out}"
+    );
+    assert!(
+        out.contains("gains: NOT CERTIFIED (estimate): designed on sampled bounds"),
+        "{out}"
+    );
+}
+
+#[test]
+fn shards_of_a_four_joint_robot_merge_into_the_unsharded_report() {
+    let dir = scratch_dir("gains-joints-shards4");
+    sub_chain(&dir, "four.toml", "l3", &[0.3, -0.2, 0.4, 0.1]);
+    sub_chain(&dir, "three.toml", "l2", &[0.3, -0.2, 0.4]);
+    let mc = |config: &str, extra: &[&str]| -> Vec<String> {
+        [
+            "gains",
+            "montecarlo",
+            "--config",
+            config,
+            "--gains",
+            "config",
+            "--runs",
+            "5",
+            "--horizon",
+            "2",
+            "--max-speed",
+            "2",
+            "--seed",
+            "4",
+        ]
+        .iter()
+        .chain(extra)
+        .map(|s| s.to_string())
+        .collect()
+    };
+    let run = |v: Vec<String>, code| {
+        let a: Vec<&str> = v.iter().map(String::as_str).collect();
+        run_expecting(&a, &dir, code)
+    };
+    let whole = stdout(&run(mc("four.toml", &["--jsonl", "whole.jsonl"]), 0));
+    assert!(whole.contains("montecarlo: runs=5 converged="), "{whole}");
+    assert!(whole.contains("[-pi, pi)^4"), "{whole}");
+    for k in 0..2 {
+        let shard = format!("{k}/2");
+        let file = format!("part{k}.jsonl");
+        run(mc("four.toml", &["--shard", &shard, "--jsonl", &file]), 0);
+    }
+    let part = std::fs::read_to_string(dir.join("part1.jsonl")).unwrap();
+    assert!(part.contains("\"joints\":4,"), "{part}");
+    let merged = run_expecting(
+        &[
+            "gains",
+            "merge",
+            "part1.jsonl",
+            "part0.jsonl",
+            "--jsonl",
+            "merged.jsonl",
+        ],
+        &dir,
+        0,
+    );
+    assert_eq!(stdout(&merged), whole);
+    assert_eq!(
+        std::fs::read_to_string(dir.join("merged.jsonl")).unwrap(),
+        std::fs::read_to_string(dir.join("whole.jsonl")).unwrap()
+    );
+    // a part of another robot: three joints, or the same four joints with other damping
+    run(
+        mc("three.toml", &["--shard", "1/2", "--jsonl", "three1.jsonl"]),
+        0,
+    );
+    let e = run_expecting(&["gains", "merge", "part0.jsonl", "three1.jsonl"], &dir, 1);
+    assert!(
+        stderr(&e).contains("three1.jsonl: a study of 3 joints, not 4 as the first part"),
+        "{}",
+        stderr(&e)
+    );
+    assert!(!stdout(&e).contains("montecarlo:"));
+    let damped = std::fs::read_to_string(dir.join("four.toml"))
+        .unwrap()
+        .replace(
+            "coulomb = false\n",
+            "coulomb = false\ndamping = [2.0, 2.0, 2.0, 2.0]\n",
+        );
+    std::fs::write(dir.join("damped.toml"), damped).unwrap();
+    run(
+        mc(
+            "damped.toml",
+            &["--shard", "1/2", "--jsonl", "damped1.jsonl"],
+        ),
+        0,
+    );
+    let e = run_expecting(&["gains", "merge", "part0.jsonl", "damped1.jsonl"], &dir, 1);
+    assert!(
+        stderr(&e).contains("its gains, robot or setpoint (study) differ"),
+        "{}",
+        stderr(&e)
+    );
+}
+
+#[test]
+fn tradeoff_of_a_urdf_robot_prints_a_row_per_stiffness_labelled_estimates() {
+    let dir = scratch_dir("gains-joints-tradeoff3");
+    sub_chain(&dir, "three.toml", "l2", &[0.3, -0.2, 0.4]);
+    let out = stdout(&run_expecting(
+        &[
+            "gains",
+            "tradeoff",
+            "--config",
+            "three.toml",
+            "--stiffness",
+            "60,60:90:120",
+            "--duration",
+            "1",
+        ],
+        &dir,
+        0,
+    ));
+    let lines: Vec<&str> = out.lines().collect();
+    assert!(
+        lines[0].starts_with("ofpid gains tradeoff: gains designed on sampled bounds (NOT CERTIFIED (estimate)) for q_d = [0.3000, -0.2000, 0.4000] rad"),
+        "{out}"
+    );
+    let head: Vec<&str> = lines[1].split_whitespace().collect();
+    assert_eq!(&head[..6], ["K1", "K2", "K3", "Kp1", "Kp2", "Kp3"], "{out}");
+    // two rows: 3 stiffnesses, 3 Kp, 3 peaks, 3 + 3 settling times, the verdict
+    let rows: Vec<Vec<&str>> = lines[2..4]
+        .iter()
+        .map(|l| l.split_whitespace().collect())
+        .collect();
+    for (row, wished) in rows.iter().zip([[60.0; 3], [60.0, 90.0, 120.0]]) {
+        assert_eq!(row.len(), 16, "{out}");
+        assert_eq!(row[15], "est", "{out}");
+        for j in 0..3 {
+            let k: f64 = row[j].parse().unwrap();
+            assert!(k >= wished[j] - 0.5, "{out}");
+        }
+    }
+    assert!(
+        lines[5].starts_with("(est: NOT CERTIFIED (estimate): 3 joints are too many for a grid"),
+        "{out}"
+    );
+    // a row of another length is refused with a sentence
+    let e = run_expecting(
+        &[
+            "gains",
+            "tradeoff",
+            "--config",
+            "three.toml",
+            "--stiffness",
+            "60:90",
+        ],
+        &dir,
+        1,
+    );
+    assert!(
+        stderr(&e).contains("--stiffness: 60:90 has 2 values, expected 3"),
+        "{}",
+        stderr(&e)
+    );
+}
+
+#[test]
+fn the_papers_gains_are_refused_for_any_robot_but_the_arm() {
+    let dir = scratch_dir("gains-joints-refuse");
+    sub_chain(&dir, "three.toml", "l2", &[0.3, -0.2, 0.4]);
+    for gains in ["paper", "paper-kp150"] {
+        let e = run_expecting(
+            &[
+                "gains",
+                "montecarlo",
+                "--config",
+                "three.toml",
+                "--gains",
+                gains,
+            ],
+            &dir,
+            1,
+        );
         assert!(
             stderr(&e).contains(&format!(
-                "`ofpid gains {cmd}` runs the paper's two-link arm only; this configuration has 6 joints"
+                "--gains {gains}: the paper's gains are for its two-link arm; this configuration is a URDF robot of 3 joints: use `--gains config`"
             )),
             "{}",
             stderr(&e)
         );
+        assert!(stdout(&e).is_empty(), "{}", stdout(&e));
     }
+    // two joints are not enough: the paper's arm written as a URDF is another robot
     let urdf = root().join("plant-model/data/arm2.urdf");
     std::fs::write(
         dir.join("arm2.toml"),
         format!("[plant]\nurdf = {:?}\n", urdf.to_str().unwrap()),
     )
     .unwrap();
-    let e = run_expecting(&["gains", "montecarlo", "--config", "arm2.toml"], &dir, 1);
+    let e = run_expecting(
+        &[
+            "gains",
+            "montecarlo",
+            "--config",
+            "arm2.toml",
+            "--gains",
+            "paper",
+        ],
+        &dir,
+        1,
+    );
     assert!(
-        stderr(&e).contains("is a URDF robot ([plant] urdf)"),
+        stderr(&e).contains("is a URDF robot of 2 joints: use `--gains config`"),
         "{}",
         stderr(&e)
     );
