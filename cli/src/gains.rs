@@ -9,8 +9,10 @@
 //! (`[plant] urdf`): the joint count comes from the configuration (`dispatch_joints!`). Where
 //! a grid over the torus is cheap (two joints) the bounds are certified; for more joints they
 //! are the worst of seeded random states, and every output says that this is an estimate,
-//! not a certificate (exit status 3). `montecarlo`, `merge` and `tradeoff` are for the
-//! two-link arm only and refuse anything else with a sentence.
+//! not a certificate (exit status 3). `montecarlo`, `merge` and `tradeoff` take the
+//! same robots, dispatched the same way; gains they design on sampled bounds are labelled NOT
+//! CERTIFIED (estimate) in their reports, and `--gains paper` is refused for any robot but
+//! the paper's arm.
 //! * `ofpid gains montecarlo`: many random initial states (positions on the whole circle,
 //!   velocities up to 10 rad/s), on all cores; `--shard K/N --jsonl FILE` runs one part of
 //!   the study on one machine, and `ofpid gains merge` combines the parts into the report
