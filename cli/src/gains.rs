@@ -9,13 +9,16 @@
 //! (`[plant] urdf`): the joint count comes from the configuration (`dispatch_joints!`). Where
 //! a grid over the torus is cheap (two joints) the bounds are certified; for more joints they
 //! are the worst of seeded random states, and every output says that this is an estimate,
-//! not a certificate (exit status 3). `montecarlo`, `merge` and `tradeoff` are for the
-//! two-link arm only and refuse anything else with a sentence.
+//! not a certificate (exit status 3). `montecarlo`, `merge` and `tradeoff` take the
+//! same robots, dispatched the same way; gains they design on sampled bounds are labelled NOT
+//! CERTIFIED (estimate) in their reports, and `--gains paper` is refused for any robot but
+//! the paper's arm.
 //! * `ofpid gains montecarlo`: many random initial states (positions on the whole circle,
 //!   velocities up to 10 rad/s), on all cores; `--shard K/N --jsonl FILE` runs one part of
 //!   the study on one machine, and `ofpid gains merge` combines the parts into the report
 //!   one run gives.
-//! * `ofpid gains tradeoff`: certified gains for a range of stiffnesses.
+//! * `ofpid gains tradeoff`: certified gains (an estimate beyond two joints) for a range of
+//!   stiffnesses.
 //!
 //! Every subcommand reads its configuration as `ofpid simulate` does: `--preset NAME`,
 //! `--config FILE` (its settings change the preset), `--set SECTION.FIELD=VALUE`, then
@@ -28,26 +31,35 @@
 //! Exit status of `check`: 0 certified, 1 not certified (the table is still printed), 2 error,
 //! 3 every condition holds at the sampled states but the bounds are an estimate (not
 //! certified). `design` exits 0 only with certified gains, 3 with gains that rest on an
-//! estimate (printed, labelled), else 1 with the reason. A bad flag or flag
-//! value (e.g. `--settle -1`) exits 2 with a sentence, as for every `ofpid` command.
+//! estimate (printed, labelled), else 1 with the reason (a `--settle` target not met
+//! included). A bad flag or flag value (e.g. `--settle -1`, or a size beyond the caps of
+//! `ofpid_gains::limits`) exits 2 with a sentence, as for every `ofpid` command.
+//!
+//! Every subcommand does bounded work: sizes beyond `ofpid_gains::limits` are refused before
+//! anything is allocated, the simulations keep no trace, a diverging simulation is stopped
+//! (`[simulation] error_bound`, `max_steps`), and long computations show a progress bar or a
+//! spinner when stderr is a terminal.
 
 use crate::preset::Preset;
+use crate::sampled;
 use crate::simulate::{parse_qd, Positions};
 use crate::source::ConfigArgs;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use ofpid_core::{RegulatorConfig, Vector};
+use ofpid_gains::limits::TooLarge;
+use ofpid_gains::period::{self, Candidate, Deployment, PeriodDesignError};
 use ofpid_gains::shards::{self, Part, Shard};
 use ofpid_gains::{
     bounds, studies, Basis, Binding, Condition, Conditions, Design, Evidence, GravityEval,
     GridSpec, MonteCarlo, MonteCarloSpec, SampledBounds, Sampling, Wishes,
 };
-use ofpid_plant::{ArmParams, TwoLinkArm};
+use ofpid_plant::{ArmParams, Plant};
 use ofpid_setup::{Config, RobotPlant, Setup};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::io::{BufReader, Write};
+use std::io::{BufReader, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -72,8 +84,32 @@ enum GainsCommand {
     /// Combine the JSON-lines parts of a sharded `gains montecarlo` into its report.
     #[command(after_help = MERGE_EXIT)]
     Merge(MergeArgs),
-    /// Certified gains for a range of stiffnesses: simulated settling time against peak torque.
+    /// Certified gains (beyond two joints an estimate) for a range of stiffnesses: simulated
+    /// settling time against peak torque.
     Tradeoff(TradeoffArgs),
+    /// The loop as it runs: stability sampled at T (linearised, local) and the largest stable T.
+    #[command(after_help = SAMPLED_EXIT)]
+    Sampled(SampledArgs),
+}
+
+/// `ofpid gains sampled --help`: what it computes and the exit statuses.
+const SAMPLED_EXIT: &str =
+    "The regulator as implemented (its discretisation, the dirty-derivative \
+filter and the saturated integral at T), the torque held over each period (and delayed by the \
+bus's sample where [can] is configured), the robot linearised at q_d (M, dG/dq, D; Coulomb \
+friction left out) and, frozen, at the start and the quarter points of the move. Prints the \
+discrete closed loop's spectral radius per configuration and the largest stable T (scan and \
+bisection). This is local: small errors decay at this T; it proves nothing about large ones.\n\n\
+Exit status: 0 if stable at T everywhere analysed (and G(q_d) within the torque limits), 1 if \
+not, 2 on an error.";
+
+#[derive(Debug, Args)]
+struct SampledArgs {
+    #[command(flatten)]
+    source: Source,
+    /// Print the analysis as JSON (every figure at full precision, the linearisations too).
+    #[arg(long)]
+    json: bool,
 }
 
 /// `ofpid gains check --help`: the exit statuses, like `cmp` and `diff`.
@@ -90,9 +126,11 @@ but the bounds are an estimate (NOT CERTIFIED).";
 /// `ofpid gains design --help`: the exit statuses.
 const DESIGN_EXIT: &str = "Exit status: 0 with certified gains; 3 with gains designed on sampled \
 bounds (more joints than a grid affords: the TOML says NOT CERTIFIED (estimate)); 1 if no gains can be designed \
-(the reason is printed, e.g. a joint without viscous damping, for which condition (20) never holds) \
-or on any other error; 2 on a bad flag or flag value (e.g. --settle -1). A missed --settle target \
-is a warning on stderr (the gains are still certified, exit 0).";
+(the reason is printed, e.g. a joint without viscous damping, for which condition (20) never holds), \
+if a --settle target is not met in simulation by any of the (at most 8) designs tried (the \
+sentence names the target and the best design found; no configuration is printed), or on any \
+other error; 2 on a bad flag or flag value (e.g. --settle -1, or a size beyond the caps of \
+docs/gains.md, Bounded work).";
 
 /// `ofpid gains montecarlo --help`: sharding and the exit statuses.
 const MONTECARLO_EXIT: &str =
@@ -101,10 +139,13 @@ const MONTECARLO_EXIT: &str =
 Kubernetes indexed Job), each on all its cores, then `ofpid gains merge part-*.jsonl`. Run i \
 belongs to shard i mod N and its initial state depends only on (--seed, i), so the merged report \
 is the one a single run prints.\n\nExit status: 0 on success; 1 on an error, or with \
---require-all if a run did not converge; 2 on a bad flag or flag value.";
+--require-all if a run did not converge (a run that diverges is one that did not); 2 on a bad \
+flag or flag value (a --substep longer than T or shorter than T / [simulation] max_steps, more \
+than 10^9 samples x substeps per sample in all).";
 
 /// `ofpid gains merge --help`: the exit statuses.
-const MERGE_EXIT: &str = "The parts must be of one study (same settings, gains, arm and setpoint) \
+const MERGE_EXIT: &str =
+    "The parts must be of one study (same settings, joint count, gains, robot and setpoint) \
 and hold every run exactly once; else merge names the part and the run and prints no report.\n\n\
 Exit status: 0 on success; 1 if the parts are incomplete, duplicated, mixed or unreadable, or \
 with --require-all if a run did not converge; 2 on a bad flag.";
@@ -154,27 +195,6 @@ impl Source {
             cfg.controller.setpoint = Vector::<N>::from_column_slice(qd);
         }
         self.source.resolve(cfg)
-    }
-
-    /// The configuration of the paper's two-link arm, for the studies that only run it;
-    /// any other robot is refused with a sentence naming `command`.
-    fn load_arm(&self, command: &str) -> anyhow::Result<Config> {
-        let n = self.joints()?;
-        if n != 2 {
-            bail!(
-                "`ofpid gains {command}` runs the paper's two-link arm only; this configuration \
-has {n} joint{} (`ofpid gains check` and `ofpid gains design` take any robot)",
-                if n == 1 { "" } else { "s" }
-            );
-        }
-        let setup = self.load::<2>()?;
-        if setup.plant().arm_params().is_none() {
-            bail!(
-                "`ofpid gains {command}` runs the paper's two-link arm only; this configuration \
-is a URDF robot ([plant] urdf) (`ofpid gains check` and `ofpid gains design` take any robot)"
-            );
-        }
-        Ok(setup.config().clone())
     }
 }
 
@@ -241,6 +261,32 @@ struct CheckArgs {
     points: usize,
     #[command(flatten)]
     sampling: SamplingArgs,
+    /// Seeded random starts (besides the configured one) simulated at T with the torque
+    /// limits on, for the configured duration each (seed --seed); 0 for the configured start
+    /// only.
+    #[arg(long, value_name = "N", default_value_t = 4, value_parser = parse_starts, allow_hyphen_values = true)]
+    starts: usize,
+}
+
+/// Random starts of the nonlinear check: at most this many (each a whole simulated run).
+const MAX_STARTS: usize = 1000;
+
+fn parse_period_margin(s: &str) -> Result<f64, String> {
+    let x = parse_number(s)?;
+    if x.is_finite() && (1.0..=1000.0).contains(&x) {
+        Ok(x)
+    } else {
+        Err(format!("must be a number from 1 to 1000, got {s}"))
+    }
+}
+
+fn parse_starts(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(n) if n <= MAX_STARTS => Ok(n),
+        _ => Err(format!(
+            "must be a whole number from 0 to {MAX_STARTS}, got {s}"
+        )),
+    }
 }
 
 #[derive(Debug, Args)]
@@ -257,11 +303,15 @@ struct DesignArgs {
     /// joint, as in the paper].
     #[arg(long, value_name = "K1,K2,...", value_parser = parse_values, allow_hyphen_values = true)]
     stiffness: Option<Values>,
-    /// Torque limits per joint [N m], one per joint: the stiffness is capped so that the
-    /// nominal move's first torque stays within them (the proof assumes no clamping, so none
-    /// is configured).
+    /// Torque limits per joint [N m], one per joint, besides the configuration's own (the
+    /// tighter of each applies): the designed gains never need more on the configured move
+    /// (checked by simulation), and the limits are written into the designed configuration.
     #[arg(long, value_name = "T1,T2,...", value_parser = parse_values, allow_hyphen_values = true)]
     torque_limit: Option<Values>,
+    /// The largest stable sample period of the designed gains must be at least this many
+    /// times the configured T [1], >= 1.
+    #[arg(long, value_name = "F", default_value_t = 1.25, value_parser = parse_period_margin, allow_hyphen_values = true)]
+    period_margin: f64,
     /// Damping ratio of the fast mode [1].
     #[arg(long, value_name = "ZETA", default_value_t = 1.0, value_parser = parse_positive, allow_hyphen_values = true)]
     damping: f64,
@@ -278,11 +328,14 @@ struct DesignArgs {
 /// Which gains a Monte Carlo run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum McGains {
-    /// Designed as `ofpid gains design --settle S` does for the configuration (see `--settle`).
+    /// Designed as `ofpid gains design --settle S` does for the configuration (see `--settle`);
+    /// beyond two joints on sampled bounds, an estimate (NOT CERTIFIED).
     Designed,
-    /// The paper's gains (Ki = diag(150, 15)) with the configuration's setpoint.
+    /// The paper's gains (Ki = diag(150, 15)) with the configuration's setpoint (the paper's
+    /// two-link arm only).
     Paper,
-    /// The paper's other reading (Kp = diag(150, 15)) with the configuration's setpoint.
+    /// The paper's other reading (Kp = diag(150, 15)) with the configuration's setpoint (the
+    /// paper's two-link arm only).
     PaperKp150,
     /// The `[controller]` of the configuration (preset, `--config`, `--set`).
     Config,
@@ -297,7 +350,8 @@ impl McGains {
 
 #[derive(Debug, Args)]
 struct MonteCarloArgs {
-    /// The arm (and, with `--gains config`, the gains) to run.
+    /// The robot (and, with `--gains config`, the gains) to run: the arm or a URDF chain of
+    /// 1 to 12 joints.
     #[command(flatten)]
     source: Source,
     /// Gains to test.
@@ -355,19 +409,20 @@ struct MergeArgs {
 
 #[derive(Debug, Args)]
 struct TradeoffArgs {
-    /// The configuration to start from (arm, setpoint, start, sampling period).
+    /// The configuration to start from (robot, setpoint, start, sampling period).
     #[command(flatten)]
     source: Source,
-    /// Joint-1 stiffnesses Kp + Ki to try [N m/rad] (joint 2 keeps 155 or what (24) forces).
+    /// Stiffnesses Kp + Ki to try [N m/rad], one row each: a number K for every joint, or
+    /// one per joint as K1:K2:...:KN; (23)/(24) may raise them [default: joint 1 at 155, 500,
+    /// 1000, 1500, 2000, 2500, 3000, the other joints at the paper's 155].
     #[arg(
         long,
-        value_name = "K,...",
+        value_name = "K|K1:K2:...,...",
         value_delimiter = ',',
-        default_value = "155,500,1000,1500,2000,2500,3000",
-        value_parser = parse_positive,
+        value_parser = parse_stiffness_row,
         allow_hyphen_values = true
     )]
-    stiffness: Vec<f64>,
+    stiffness: Option<Vec<Values>>,
     /// Simulated time per case [s].
     #[arg(long, value_name = "S", default_value_t = 120.0, value_parser = parse_positive, allow_hyphen_values = true)]
     duration: f64,
@@ -450,6 +505,14 @@ impl Values {
     }
 }
 
+/// One row of `tradeoff --stiffness`: `K` or `K1:K2:...` (N m/rad).
+fn parse_stiffness_row(s: &str) -> Result<Values, String> {
+    s.split(':')
+        .map(parse_positive)
+        .collect::<Result<Vec<f64>, String>>()
+        .map(Values)
+}
+
 fn parse_values(s: &str) -> Result<Values, String> {
     let v: Vec<f64> = s
         .split(',')
@@ -482,15 +545,70 @@ pub fn run(args: &GainsArgs) -> anyhow::Result<ExitCode> {
                 ExitCode::from(2)
             }
         }),
-        GainsCommand::Design(a) => design(a),
-        GainsCommand::Montecarlo(a) => montecarlo(a).map(|()| ExitCode::SUCCESS),
+        GainsCommand::Design(a) => refusal_exits_2(design(a)),
+        GainsCommand::Montecarlo(a) => refusal_exits_2(montecarlo(a).map(|()| ExitCode::SUCCESS)),
         GainsCommand::Merge(a) => merge(a).map(|()| ExitCode::SUCCESS),
-        GainsCommand::Tradeoff(a) => tradeoff(a).map(|()| ExitCode::SUCCESS),
+        GainsCommand::Tradeoff(a) => refusal_exits_2(tradeoff(a).map(|()| ExitCode::SUCCESS)),
+        GainsCommand::Sampled(a) => Ok(match sampled_cmd(a) {
+            Ok(true) => ExitCode::SUCCESS,
+            Ok(false) => ExitCode::from(1),
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(2)
+            }
+        }),
     }
 }
 
-fn arm_of(params: &ArmParams) -> anyhow::Result<TwoLinkArm> {
-    TwoLinkArm::new(*params).map_err(|e| anyhow::anyhow!("[plant] {e}"))
+/// A flag value the command refuses once it knows the configuration (a size beyond a cap of
+/// `ofpid_gains::limits`, a substep that does not fit `T`): like a bad flag value, exit 2.
+#[derive(Debug)]
+struct Refused(String);
+
+impl std::fmt::Display for Refused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Refused {}
+
+/// Prints a refusal ([`Refused`], a size beyond a cap) and gives exit status 2, as for a bad
+/// flag value; other results pass through.
+fn refusal_exits_2(r: anyhow::Result<ExitCode>) -> anyhow::Result<ExitCode> {
+    match r {
+        Err(e)
+            if e.chain().any(|c| {
+                c.is::<Refused>()
+                    || c.is::<TooLarge>()
+                    || matches!(
+                        c.downcast_ref(),
+                        Some(ofpid_gains::DesignError::TooLarge(_))
+                    )
+            }) =>
+        {
+            eprintln!("error: {e:#}");
+            Ok(ExitCode::from(2))
+        }
+        r => r,
+    }
+}
+
+/// `ofpid gains sampled`: whether the loop is stable at T.
+fn sampled_cmd(a: &SampledArgs) -> anyhow::Result<bool> {
+    let n = a.source.joints()?;
+    ofpid_setup::dispatch_joints!(n, sampled_joints(a), bad_joints(n))
+}
+
+fn sampled_joints<const N: usize>(a: &SampledArgs) -> anyhow::Result<bool> {
+    let setup = a.source.load::<N>()?;
+    let analysis = sampled::analysis(&setup, setup.controller())?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&analysis)?);
+    } else {
+        print!("{}", sampled::fmt_analysis(&analysis));
+    }
+    Ok(analysis.stable())
 }
 
 /// Exit status of `check` and `design` when the verdict rests on a sampled estimate.
@@ -724,7 +842,7 @@ fn table<const N: usize>(
     };
     let _ = writeln!(
         s,
-        "certified (primary reading: (22) factor 4, (23) with 1/4): {word}"
+        "continuous-time conditions (primary reading: (22) factor 4, (23) with 1/4): {word}"
     );
     s
 }
@@ -745,8 +863,11 @@ fn check_joints<const N: usize>(a: &CheckArgs) -> anyhow::Result<Verdict> {
     let cfg = setup.config();
     let plant = setup.plant();
     let sampling = a.sampling.sampling(a.points);
-    let (b, c) = bounds::check_plant(plant, &cfg.controller, sampling, a.grid.spec())
-        .map_err(|e| anyhow::anyhow!("[controller] {e}"))?;
+    ofpid_gains::limits::check_sampling::<N>(&sampling)?;
+    let spinner = spinner("checking: bounds of M and C over the torus, (23)/(24) over dq");
+    let r = bounds::check_plant(plant, &cfg.controller, sampling, a.grid.spec());
+    spinner.finish_and_clear();
+    let (b, c) = r.map_err(|e| anyhow::anyhow!("[controller] {e}"))?;
     let k = &cfg.controller;
     let d = |v: &Vector<N>| list(v.as_slice(), None);
     println!(
@@ -772,10 +893,6 @@ fn check_joints<const N: usize>(a: &CheckArgs) -> anyhow::Result<Verdict> {
     if k.torque_limit.is_some() || cfg.actuator.torque_limit.is_some() {
         println!("note: the proof assumes no torque clamping; the configured torque limit is not covered");
     }
-    println!(
-        "note: the proof is in continuous time; sampling at T = {} s is not covered",
-        k.sample_period
-    );
     if !b.basis.is_certificate() {
         println!(
             "note: {N} joints at --points {p} would be {p}^{N} states, too many for a grid over the torus: the bounds of M and C are the worst of random states, an estimate (more --samples tighten it)",
@@ -792,7 +909,38 @@ fn check_joints<const N: usize>(a: &CheckArgs) -> anyhow::Result<Verdict> {
             "note: an estimate is not a certificate: the verdict is NO or NOT CERTIFIED, never YES"
         );
     }
-    Ok(Verdict::of(&c))
+    // the loop as it runs: sampled at T, torque held, the bus's delay, the torque limits
+    let analysis = sampled::analysis(&setup, k)?;
+    print!("{}", sampled::fmt_analysis(&analysis));
+    let runs = sampled::runs(&setup, k, a.starts, a.sampling.seed)?;
+    print!(
+        "{}",
+        sampled::fmt_runs(&runs, setup.simulation().duration, a.sampling.seed)
+    );
+    let diverged = runs.iter().any(|r| r.diverged());
+    let verdict = match Verdict::of(&c) {
+        _ if !analysis.stable() || diverged => Verdict::Fails,
+        v => v,
+    };
+    let why = match (analysis.stable(), diverged) {
+        (false, _) => format!(
+            " (the sampled-data loop is unstable at T = {} s; largest stable T {})",
+            k.sample_period,
+            sampled::period(&analysis.largest_period())
+        ),
+        (true, true) => " (a simulated run diverges)".to_string(),
+        _ => String::new(),
+    };
+    let word = match verdict {
+        Verdict::Certified => "YES: the continuous-time conditions hold on certified bounds, and the loop sampled at T is locally stable".to_string(),
+        Verdict::Estimate => "NOT CERTIFIED (estimate)".to_string(),
+        Verdict::Fails => format!("NO{why}"),
+    };
+    println!(
+        "note: the paper's conditions (20)-(24) are for the continuous-time loop; the sampled-data figures above are local (linearised), the simulations are evidence, not proof"
+    );
+    println!("certified at T = {} s: {word}", k.sample_period);
+    Ok(verdict)
 }
 
 fn binding(b: &Binding) -> String {
@@ -806,10 +954,11 @@ fn binding(b: &Binding) -> String {
 /// The designed configuration as commented TOML; `basis` is what the robot bounds rest on.
 fn design_toml<const N: usize>(
     base: &Config<N>,
-    d: &Design<N>,
+    chosen: &Candidate<N>,
     basis: &Basis,
-    simulated: Option<(f64, Vector<N>)>,
+    limit: Option<Vector<N>>,
 ) -> String {
+    let d = &chosen.design;
     let c = &d.config;
     let mut out = String::new();
     let qd = list(c.setpoint.as_slice(), Some(4));
@@ -886,11 +1035,45 @@ fn design_toml<const N: usize>(
         "# estimated settling to 0.01 rad: {}",
         settle.join(", ")
     );
-    if let Some((settle, peak)) = simulated {
+    let a = &chosen.analysis;
+    let p = a.worst();
+    let _ = writeln!(
+        out,
+        "# Sampled at T = {} s as it runs (local, linearised at q_d and frozen along the move): stable, spectral radius",
+        c.sample_period
+    );
+    let _ = writeln!(
+        out,
+        "# {:.8} at worst; the largest stable T is {}.",
+        p.radius,
+        sampled::period(&a.largest_period())
+    );
+    if let Some(r) = &chosen.run {
+        let what = match &r.outcome {
+            ofpid_gains::sampled::RunOutcome::Settled { at } => {
+                format!("settles to 0.01 rad in {at:.2} s")
+            }
+            ofpid_gains::sampled::RunOutcome::Unsettled { final_error } => format!(
+                "stays bounded, {final_error:.4} rad from q_d at the end of the {} s run",
+                r.samples as f64 * c.sample_period
+            ),
+            _ => "diverges".to_string(),
+        };
         let _ = writeln!(
             out,
-            "# simulated nominal move on [plant] as configured: settles to 0.01 rad in {settle:.2} s, peak torque {} N m",
-            list(peak.as_slice(), Some(0))
+            "# simulated nominal move on [plant] as configured, at T{}: {what}, peak torque {} N m",
+            if limit.is_some() {
+                " with the torque limits on"
+            } else {
+                ""
+            },
+            list(r.peak_torque.as_slice(), Some(0))
+        );
+    }
+    if limit.is_some() {
+        let _ = writeln!(
+            out,
+            "# [controller] torque_limit: the loop's limits, never reached on that move (the proof assumes no clamping)."
         );
     }
     for row in d.conditions.rows() {
@@ -913,6 +1096,8 @@ fn design_toml<const N: usize>(
     }
     let mut cfg = base.clone();
     cfg.controller = *c;
+    // T, the torque limits and every other setting of the input are kept
+    cfg.controller.torque_limit = limit.or(base.controller.torque_limit);
     let est = d.settle_estimate.max();
     if est.is_finite() {
         cfg.simulation.duration = cfg.simulation.duration.max((3.0 * est).ceil());
@@ -930,6 +1115,54 @@ fn wishes_of<const N: usize>(base: &Config<N>) -> Wishes<N> {
     w
 }
 
+/// A spinner on stderr (drawn only when it is a terminal) while a long computation runs.
+fn spinner(message: &'static str) -> ProgressBar {
+    let s = ProgressBar::new_spinner();
+    s.set_message(message);
+    s.enable_steady_tick(std::time::Duration::from_millis(120));
+    s
+}
+
+/// The sentence of a `--settle` target that the search did not meet: the target, the best
+/// design found and why.
+fn settle_missed<const N: usize>(
+    target: f64,
+    r: &bounds::SettlingDesign<N>,
+    coulomb: bool,
+) -> String {
+    let c = &r.design.config;
+    let k = list((c.kp + c.ki).as_slice(), Some(0));
+    let tried = format!(
+        "{} design{}",
+        r.iterations,
+        if r.iterations == 1 { "" } else { "s" }
+    );
+    let best = match (&r.diverged, r.settle) {
+        (Some(e), _) => format!(
+            "the gains designed for it (Kp + Ki = [{k}] N m/rad) diverge in simulation at T = {} s: {e}",
+            c.sample_period
+        ),
+        (None, Some(t)) => format!(
+            "the best of {tried} (Kp + Ki = [{k}] N m/rad) settles to 0.01 rad in {t:.2} s in simulation"
+        ),
+        (None, None) => format!(
+            "none of {tried} settles to 0.01 rad within the simulated {:.1} s (the last: Kp + Ki = [{k}] N m/rad)",
+            r.simulated
+        ),
+    };
+    let why = if r.diverged.is_some() {
+        "; ask for a longer --settle (or a shorter sampling period)"
+    } else if r.design.stiffness_by.contains(&Binding::TorqueLimit) {
+        "; the torque limit caps the stiffness (see `ofpid gains tradeoff`)"
+    } else if coulomb {
+        "; the robot has Coulomb friction, which the designer's estimate leaves out \
+(--no-coulomb for the model of the proof, or ask for a longer --settle)"
+    } else {
+        ""
+    };
+    format!("--settle {target} s cannot be met: {best}{why}. No configuration is printed (`--stiffness` designs for a given stiffness).")
+}
+
 fn design(a: &DesignArgs) -> anyhow::Result<ExitCode> {
     let n = a.source.joints()?;
     ofpid_setup::dispatch_joints!(n, design_joints(a), bad_joints(n))
@@ -940,69 +1173,146 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
     let base = setup.config();
     let plant = setup.plant();
     let mut w = wishes_of(base);
-    w.torque_limit = match &a.torque_limit {
+    let wished_limit = match &a.torque_limit {
         Some(t) => Some(t.joints::<N>("--torque-limit")?),
         None => None,
     };
+    w.torque_limit = wished_limit;
     w.damping_ratio = a.damping;
     w.lambda_fraction = a.lambda_fraction;
     let sampling = a.sampling.sampling(91);
+    ofpid_gains::limits::check_sampling::<N>(&sampling)?;
     let basis = sampling.basis::<N>();
-    let (text, evidence) = if let Some(settle) = a.settle {
-        let spinner = ProgressBar::new_spinner();
-        spinner.set_message("designing: grid search for Kp, simulating the nominal move");
-        spinner.enable_steady_tick(std::time::Duration::from_millis(120));
-        let r = bounds::design_for_settling(plant, &w, settle, &base.simulation, sampling);
-        spinner.finish_and_clear();
-        let r = r.context("design")?;
-        let m = &r.sim.metrics;
-        let sim = r.settle.map(|t| (t, m.peak_torque));
-        if !matches!(r.settle, Some(t) if t <= settle) {
-            let got = r.settle.map_or_else(
-                || {
-                    format!(
-                        "does not settle to 0.01 rad within the simulated {} s",
-                        r.sim.trace.samples.last().map_or(0.0, |x| x.t)
-                    )
-                },
-                |t| format!("settles to 0.01 rad in {t:.2} s"),
-            );
-            let why = if r.design.stiffness_by.contains(&Binding::TorqueLimit) {
-                "; the torque limit caps the stiffness (see `ofpid gains tradeoff`)"
-            } else if base.plant.coulomb {
-                "; the robot has Coulomb friction, which the designer's estimate leaves out \
-(--no-coulomb for the model of the proof, or ask for a shorter --settle)"
-            } else {
-                ""
-            };
-            let certified = if r.design.conditions.certified() {
-                "The gains are certified all the same."
-            } else {
-                "The gains rest on sampled bounds (an estimate) all the same."
-            };
-            eprintln!(
-                "warning: --settle {settle} missed: the simulated nominal move {got}{why}. {certified}"
-            );
+    // the loop runs with the tighter of the configured and the wished torque limits
+    let limit = ofpid_gains::sampled::tighter_limit(
+        sampled::torque_limit(&setup, &base.controller),
+        wished_limit,
+    );
+    if let Some(l) = limit {
+        // the designer caps the stiffness by the move's first torque against these too
+        w.torque_limit = Some(l);
+    }
+    // a settling target: the estimate tightened by simulating the nominal move, as far as
+    // it goes; the period search below starts from that design
+    let mut settled: Option<Design<N>> = None;
+    match a.settle {
+        Some(settle) => {
+            let spinner = spinner("designing: grid search for Kp, simulating the nominal move");
+            let r = bounds::design_for_settling(plant, &w, settle, &base.simulation, sampling);
+            spinner.finish_and_clear();
+            let r = r.context("design")?;
+            if !r.met {
+                eprintln!("error: {}", settle_missed(settle, &r, base.plant.coulomb));
+                return Ok(ExitCode::FAILURE);
+            }
+            w.settle = Some(settle);
+            settled = Some(r.design);
         }
-        (
-            design_toml(base, &r.design, &basis, sim),
-            r.design.conditions.evidence,
-        )
-    } else {
-        w.stiffness = Some(match &a.stiffness {
-            Some(k) => k.joints::<N>("--stiffness")?,
-            None => Vector::<N>::repeat(155.0),
-        });
-        let (_, d) = bounds::design_plant(plant, &w, sampling).context("design")?;
-        (design_toml(base, &d, &basis, None), d.conditions.evidence)
+        None => {
+            w.stiffness = Some(match &a.stiffness {
+                Some(k) => k.joints::<N>("--stiffness")?,
+                None => Vector::<N>::repeat(155.0),
+            });
+        }
+    }
+    let deployment = Deployment {
+        torque_limit: limit,
+        period_margin: a.period_margin,
+        settle: a.settle,
     };
+    let progress = if std::io::stderr().is_terminal() {
+        let bar = ProgressBar::new(period::MAX_CANDIDATES as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "designing for T: candidate {pos}/{len} {wide_bar} {elapsed}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let b = bounds::sampled_bounds(plant, sampling);
+    let g = bounds::PlantGravity(plant);
+    let mut settings = *setup.simulation();
+    if let Some(t) = a.settle {
+        settings.duration = settings.duration.max(3.0 * t);
+    }
+    let duration = settings.duration;
+    let start = setup.simulation().initial_q;
+    let delay = setup.actuator().delay_samples;
+    let (damping, order) = (w.damping_ratio, w.kp_order);
+    let mut design_one = |w: &Wishes<N>| -> Result<Design<N>, ofpid_gains::DesignError> {
+        let mut w = *w;
+        w.joint_inertia = b.joint_inertia;
+        w.sampling = sampling;
+        match &settled {
+            // the design that met the settling target, as it is
+            Some(d) if w.damping_ratio == damping && w.kp_order == order => Ok(*d),
+            // softened: its stiffness, another damping or Kp order
+            Some(d) => {
+                w.settle = None;
+                w.stiffness = Some(d.config.kp + d.config.ki);
+                ofpid_gains::design(&b.bounds, &g, &w)
+            }
+            None => ofpid_gains::design(&b.bounds, &g, &w),
+        }
+    };
+    let mut analyse =
+        |c: &RegulatorConfig<N>| ofpid_gains::sampled::analyse(plant, c, &start, delay, limit);
+    let mut simulate = |c: &RegulatorConfig<N>| match sampled::runs_for(&setup, c, 0, 1, duration) {
+        Ok(mut r) => r.remove(0),
+        Err(e) => ofpid_gains::sampled::SimulatedRun {
+            start,
+            outcome: ofpid_gains::sampled::RunOutcome::Failed {
+                reason: format!("{e:#}"),
+            },
+            peak_torque: Vector::zeros(),
+            clamped_samples: 0,
+            samples: 0,
+        },
+    };
+    let result = period::design_for_period(
+        &w,
+        &deployment,
+        &mut design_one,
+        &mut analyse,
+        &mut simulate,
+        &mut |i, _| progress.set_position(i as u64),
+    );
+    progress.finish_and_clear();
+    let chosen = match result {
+        Ok(pd) => pd.chosen,
+        Err(PeriodDesignError::Missed {
+            missed,
+            best,
+            tried,
+        }) => {
+            let mut msg = format!(
+                "cannot meet {} at T = {} s ({tried} candidate designs tried)",
+                missed.words(),
+                base.controller.sample_period
+            );
+            if let Some(c) = best.as_ref() {
+                let _ = write!(msg, "; the best found:\n{}", candidate_words(c, limit));
+            }
+            bail!(msg);
+        }
+        Err(e) => return Err(anyhow::Error::new(e).context("design")),
+    };
+    let text = design_toml(base, &chosen, &basis, limit);
     match &a.out {
         Some(p) => {
-            std::fs::write(p, &text).with_context(|| format!("{}: cannot write", p.display()))?
+            let mut o = crate::output::Output::create(&crate::output::Target::File(p.clone()))?;
+            if let Err(e) = o.writer().write_all(text.as_bytes()) {
+                return Err(o.write_error(&e));
+            }
+            o.commit()?;
+            eprintln!("ofpid gains design: wrote {}", p.display());
         }
         None => print!("{text}"),
     }
-    Ok(if evidence == Evidence::Estimate {
+    Ok(if chosen.design.conditions.evidence == Evidence::Estimate {
         eprintln!(
             "note: NOT CERTIFIED (estimate): {N} joints are too many for a grid over the torus; the gains meet the conditions at every sampled state ({}), which is no proof (exit status 3)",
             basis.label()
@@ -1013,43 +1323,128 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
     })
 }
 
+/// A candidate of the period design in words (for the message when none passes).
+fn candidate_words<const N: usize>(c: &Candidate<N>, limit: Option<Vector<N>>) -> String {
+    let k = &c.design.config;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "  Kp = [{}], Ki = [{}], Kd = [{}], A = B = [{}] (stiffness x {}, damping ratio x {})",
+        list(k.kp.as_slice(), Some(3)),
+        list(k.ki.as_slice(), Some(3)),
+        list(k.kd.as_slice(), Some(3)),
+        list(k.a.as_slice(), Some(1)),
+        c.softening.0,
+        c.softening.1
+    );
+    s.push_str(&sampled::fmt_analysis(&c.analysis));
+    if let Some(r) = &c.run {
+        s.push_str(&sampled::fmt_runs(std::slice::from_ref(r), f64::NAN, 0));
+    }
+    if let Some(l) = limit {
+        let _ = writeln!(s, "  torque limits [{}] N m", list(l.as_slice(), Some(1)));
+    }
+    s.trim_end().to_string()
+}
+
 /// What a Monte Carlo study runs, as its JSON-lines parts record it: two parts merge only if
-/// this and the [`MonteCarloSpec`] are equal.
+/// this, the joint count and the [`MonteCarloSpec`] are equal.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct McStudy {
+struct McStudy<const N: usize> {
     /// `--gains`: designed, paper, paper-kp150 or config.
     gains: String,
     /// `--settle` of the designed gains [s]; `null` for the others.
     settle: Option<f64>,
+    /// For designed gains on sampled bounds (three joints or more): what the bounds rest on
+    /// ([`Basis::label`]), so that every report says NOT CERTIFIED (estimate); else `null`.
+    estimate: Option<String>,
     /// The gains and setpoint run.
-    controller: RegulatorConfig<2>,
-    /// The arm.
-    plant: ArmParams,
+    controller: RegulatorConfig<N>,
+    /// The robot.
+    robot: McRobot,
+}
+
+/// The robot of a study.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+enum McRobot {
+    /// The paper's two-link arm: its parameters (Table I and `coulomb`).
+    Arm(ArmParams),
+    /// A URDF chain, known by its dynamics wherever its file lies.
+    Urdf {
+        /// [`shards::plant_fingerprint`] of the robot as configured.
+        fingerprint: String,
+        /// Whether it has Coulomb friction on some joint.
+        coulomb: bool,
+    },
+}
+
+impl McRobot {
+    fn of<const N: usize>(plant: &RobotPlant<N>) -> Self {
+        match plant.arm_params() {
+            Some(p) => McRobot::Arm(p),
+            None => {
+                let c = plant.coulomb_friction();
+                McRobot::Urdf {
+                    fingerprint: shards::plant_fingerprint(plant),
+                    coulomb: c
+                        .positive
+                        .iter()
+                        .chain(c.negative.iter())
+                        .any(|x| *x != 0.0),
+                }
+            }
+        }
+    }
+
+    fn coulomb(&self) -> bool {
+        match self {
+            McRobot::Arm(p) => p.coulomb,
+            McRobot::Urdf { coulomb, .. } => *coulomb,
+        }
+    }
+}
+
+/// `[a, b, ...]` with `prec` decimals.
+fn bracket(v: &[f64], prec: usize) -> String {
+    format!("[{}]", list(v, Some(prec)))
 }
 
 /// The first lines of the report: the gains and the settings.
-fn mc_header(study: &McStudy, spec: &MonteCarloSpec) -> String {
+fn mc_header<const N: usize>(study: &McStudy<N>, spec: &MonteCarloSpec) -> String {
     let k = &study.controller;
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "ofpid gains montecarlo: {} gains Kp = [{:.3}, {:.3}], Ki = [{:.3}, {:.3}], Kd = [{:.3}, {:.3}], A = [{:.2}, {:.2}], B = [{:.2}, {:.2}], lambda = {:.5}",
-        study.gains, k.kp[0], k.kp[1], k.ki[0], k.ki[1], k.kd[0], k.kd[1], k.a[0], k.a[1], k.b[0], k.b[1], k.lambda
+        "ofpid gains montecarlo: {} gains Kp = {}, Ki = {}, Kd = {}, A = {}, B = {}, lambda = {:.5}",
+        study.gains,
+        bracket(k.kp.as_slice(), 3),
+        bracket(k.ki.as_slice(), 3),
+        bracket(k.kd.as_slice(), 3),
+        bracket(k.a.as_slice(), 2),
+        bracket(k.b.as_slice(), 2),
+        k.lambda
     );
+    let robot = match study.robot {
+        McRobot::Arm(_) => String::new(),
+        McRobot::Urdf { .. } => format!(", URDF robot of {N} joint{}", plural(N)),
+    };
     let _ = writeln!(
         s,
-        "  {} runs, q0 uniform on [-pi, pi)^2, q0' uniform on [-{m}, {m}]^2 rad/s, seed {}, horizon {} s, substep {} s, q_d = [{:.4}, {:.4}] rad, Coulomb friction {}",
+        "  {} runs, q0 uniform on [-pi, pi)^{N}, q0' uniform on [-{m}, {m}]^{N} rad/s, seed {}, horizon {} s, substep {} s, q_d = {} rad, Coulomb friction {}{robot}",
         spec.runs,
         spec.seed,
         spec.horizon,
         spec.substep,
-        k.setpoint[0],
-        k.setpoint[1],
-        if study.plant.coulomb { "on" } else { "off" },
+        bracket(k.setpoint.as_slice(), 4),
+        if study.robot.coulomb() { "on" } else { "off" },
         m = spec.max_speed
     );
-    if study.plant.coulomb {
+    if let Some(label) = &study.estimate {
+        let _ = writeln!(s, "{}", estimate_note(label));
+    }
+    if study.robot.coulomb() {
         let _ = writeln!(
             s,
             "note: the proof leaves out Coulomb friction; with it a joint can stick short of q_d (--no-coulomb for the proof's model)"
@@ -1058,8 +1453,23 @@ fn mc_header(study: &McStudy, spec: &MonteCarloSpec) -> String {
     s
 }
 
+/// The label of gains designed on sampled bounds.
+fn estimate_note(label: &str) -> String {
+    format!(
+        "note: NOT CERTIFIED (estimate): the designed gains rest on sampled bounds ({label}): they meet (20)-(24) at the sampled states only, which proves nothing between them"
+    )
+}
+
+fn plural(n: usize) -> &'static str {
+    if n == 1 {
+        ""
+    } else {
+        "s"
+    }
+}
+
 /// The summary of a whole study: the same for one run and for merged parts.
-fn mc_summary(mc: &MonteCarlo<2>) -> String {
+fn mc_summary<const N: usize>(study: &McStudy<N>, mc: &MonteCarlo<N>) -> String {
     let spec = &mc.spec;
     let mut s = String::new();
     let _ = writeln!(
@@ -1071,28 +1481,44 @@ fn mc_summary(mc: &MonteCarlo<2>) -> String {
         let s0 = &r.result;
         let _ = writeln!(
             s,
-            "slowest converged: run {}, settles to {} rad at t = {:.2} s from q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s",
+            "slowest converged: run {}, settles to {} rad at t = {:.2} s from q0 = {} rad, q0' = {} rad/s",
             r.index,
             spec.tol,
             s0.settle.unwrap_or(f64::NAN),
-            s0.initial.q[0],
-            s0.initial.q[1],
-            s0.initial.dq[0],
-            s0.initial.dq[1]
+            bracket(s0.initial.q.as_slice(), 3),
+            bracket(s0.initial.dq.as_slice(), 3)
         );
     }
     for r in mc.failures().take(10) {
         let x = &r.result;
+        if x.final_error.is_infinite() {
+            let _ = writeln!(
+                s,
+                "not converged: run {}, q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s, diverged: stopped at t = {:.3} s ([simulation] error_bound or max_steps)",
+                r.index, x.initial.q[0], x.initial.q[1], x.initial.dq[0], x.initial.dq[1], x.stopped_at
+            );
+            continue;
+        }
         let _ = writeln!(
             s,
-            "not converged: run {}, q0 = [{:.3}, {:.3}] rad, q0' = [{:.3}, {:.3}] rad/s, |dq| = {:.4} rad at t = {:.1} s",
-            r.index, x.initial.q[0], x.initial.q[1], x.initial.dq[0], x.initial.dq[1], x.final_error, x.stopped_at
+            "not converged: run {}, q0 = {} rad, q0' = {} rad/s, |dq| = {:.4} rad at t = {:.1} s",
+            r.index,
+            bracket(x.initial.q.as_slice(), 3),
+            bracket(x.initial.dq.as_slice(), 3),
+            x.final_error,
+            x.stopped_at
+        );
+    }
+    if study.estimate.is_some() {
+        let _ = writeln!(
+            s,
+            "gains: NOT CERTIFIED (estimate): designed on sampled bounds; the runs above are evidence, not a certificate"
         );
     }
     s
 }
 
-fn require_all(mc: &MonteCarlo<2>) -> anyhow::Result<()> {
+fn require_all<const N: usize>(mc: &MonteCarlo<N>) -> anyhow::Result<()> {
     let spec = &mc.spec;
     if !mc.all_converged() {
         bail!(
@@ -1107,12 +1533,12 @@ fn require_all(mc: &MonteCarlo<2>) -> anyhow::Result<()> {
 }
 
 /// Writes a part to `path` (`-`: stdout).
-fn write_jsonl(
+fn write_jsonl<const N: usize>(
     path: &Path,
-    study: &McStudy,
+    study: &McStudy<N>,
     spec: &MonteCarloSpec,
     shard: Shard,
-    runs: &[studies::MonteCarloRun<2>],
+    runs: &[studies::MonteCarloRun<N>],
 ) -> anyhow::Result<()> {
     let r = if path == Path::new("-") {
         shards::write_part(std::io::stdout().lock(), study, spec, shard, runs)
@@ -1134,29 +1560,84 @@ fn report(to_stderr: bool, text: &str) {
     }
 }
 
-fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
-    let base = a.source.load_arm("montecarlo")?;
-    let arm = arm_of(&base.plant.arm())?;
-    let setpoint = |mut c: RegulatorConfig<2>| {
-        c.setpoint = base.controller.setpoint;
-        c
+/// The paper's gains (two joints) as the regulator of the `N`-joint robot, with the
+/// configuration's setpoint; refused unless the robot is the paper's two-link arm.
+fn paper_gains<const N: usize>(
+    gains: McGains,
+    paper: RegulatorConfig<2>,
+    base: &Config<N>,
+    plant: &RobotPlant<N>,
+) -> anyhow::Result<RegulatorConfig<N>> {
+    let robot = match plant.arm_params() {
+        Some(_) => None,
+        None => Some(format!("a URDF robot of {N} joint{}", plural(N))),
     };
+    let refused = |robot: String| {
+        anyhow::anyhow!(
+            "--gains {}: the paper's gains are for its two-link arm; this configuration is {robot}: use `--gains config` (the configuration's [controller]) or `--gains designed`",
+            gains.name()
+        )
+    };
+    if let Some(r) = robot {
+        return Err(refused(r));
+    }
+    // N is 2 here (the arm is only built with two joints): the same values, as RegulatorConfig<N>
+    let value = serde_json::to_value(paper).context("paper gains")?;
+    let mut c: RegulatorConfig<N> =
+        serde_json::from_value(value).map_err(|_| refused(format!("of {N} joint{}", plural(N))))?;
+    c.setpoint = base.controller.setpoint;
+    Ok(c)
+}
+
+fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
+    let n = a.source.joints()?;
+    ofpid_setup::dispatch_joints!(n, montecarlo_joints(a), bad_joints(n))
+}
+
+fn montecarlo_joints<const N: usize>(a: &MonteCarloArgs) -> anyhow::Result<()> {
+    let setup = a.source.load::<N>()?;
+    let base = setup.config();
+    let plant = setup.plant();
+    // the sizes first, before the design and the runs: the substep within T and above
+    // T / max_steps, the work of this process's runs within the cap (the runs use the
+    // default [simulation] error_bound and max_steps: `studies::convergence_run`)
+    let fixed = ofpid_plant::SimSettings::<N>::default().fixed_rk4(a.substep);
+    let period = base.controller.sample_period;
+    fixed
+        .check_period(period)
+        .map_err(|e| Refused(format!("--substep {}: {}", a.substep, e.reason)))?;
+    let shard = a.shard.unwrap_or(Shard::WHOLE);
+    let indices = shard.indices(a.runs);
+    ofpid_gains::limits::check_study(
+        "horizon",
+        a.horizon,
+        indices.len(),
+        &fixed,
+        a.horizon,
+        period,
+    )?;
+    let mut estimate = None;
     let cfg = match a.gains {
-        McGains::Paper => setpoint(RegulatorConfig::paper()),
-        McGains::PaperKp150 => setpoint(RegulatorConfig::paper_kp150()),
+        McGains::Paper => paper_gains(a.gains, RegulatorConfig::paper(), base, plant)?,
+        McGains::PaperKp150 => paper_gains(a.gains, RegulatorConfig::paper_kp150(), base, plant)?,
         McGains::Config => base.controller,
         McGains::Designed => {
-            let w = wishes_of(&base);
-            let r = bounds::design_for_settling(&arm, &w, a.settle, &base.simulation, 91)
+            let w = wishes_of(base);
+            let sampling = Sampling::new(91);
+            let r = bounds::design_for_settling(plant, &w, a.settle, &base.simulation, sampling)
                 .context("design")?;
+            if r.design.conditions.evidence == Evidence::Estimate {
+                estimate = Some(sampling.basis::<N>().label());
+            }
             r.design.config
         }
     };
     let study = McStudy {
         gains: a.gains.name(),
         settle: (a.gains == McGains::Designed).then_some(a.settle),
+        estimate,
         controller: cfg,
-        plant: base.plant.arm(),
+        robot: McRobot::of(plant),
     };
     let spec = MonteCarloSpec {
         runs: a.runs,
@@ -1166,16 +1647,14 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
         substep: a.substep,
         tol: a.tol,
     };
-    let shard = a.shard.unwrap_or(Shard::WHOLE);
     let to_stderr = a.jsonl.as_deref() == Some(Path::new("-"));
     report(to_stderr, &mc_header(&study, &spec));
-    let indices = shard.indices(a.runs);
     let bar = ProgressBar::new(indices.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, eta {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let runs = studies::monte_carlo_runs(&cfg, &arm, &spec, indices, &|| bar.inc(1));
+    let runs = studies::monte_carlo_runs(&cfg, plant, &spec, indices, &|| bar.inc(1));
     bar.finish_and_clear();
     let runs = runs.map_err(|e| anyhow::anyhow!("{e}"))?;
     if let Some(path) = &a.jsonl {
@@ -1204,24 +1683,42 @@ fn montecarlo(a: &MonteCarloArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let mc = MonteCarlo::from_runs(spec, runs);
-    report(to_stderr, &mc_summary(&mc));
+    report(to_stderr, &mc_summary(&study, &mc));
     if a.require_all {
         require_all(&mc)?;
     }
     Ok(())
 }
 
+/// A part to read: its name and its lines.
+type PartInput = (String, Box<dyn std::io::BufRead>);
+
+fn open_part(path: &Path) -> anyhow::Result<PartInput> {
+    let name = path.display().to_string();
+    let input: Box<dyn std::io::BufRead> = if path == Path::new("-") {
+        Box::new(std::io::stdin().lock())
+    } else {
+        let file = std::fs::File::open(path).with_context(|| format!("{name}: cannot open"))?;
+        Box::new(BufReader::new(file))
+    };
+    Ok((name, input))
+}
+
 fn merge(a: &MergeArgs) -> anyhow::Result<()> {
-    let mut parts: Vec<Part<McStudy, 2>> = Vec::new();
-    for path in &a.parts {
-        let name = path.display().to_string();
-        let part = if path == Path::new("-") {
-            shards::read_part(&name, std::io::stdin().lock())?
-        } else {
-            let file = std::fs::File::open(path).with_context(|| format!("{name}: cannot open"))?;
-            shards::read_part(&name, BufReader::new(file))?
-        };
-        parts.push(part);
+    // the first part's study record gives the joint count every part must have
+    let (name, input) = open_part(&a.parts[0])?;
+    let (n, input) = shards::part_joints(&name, input)?;
+    let first: PartInput = (name, Box::new(input));
+    ofpid_setup::dispatch_joints!(n, merge_joints(a, first), bad_joints(n))
+}
+
+fn merge_joints<const N: usize>(a: &MergeArgs, first: PartInput) -> anyhow::Result<()> {
+    let mut parts: Vec<Part<McStudy<N>, N>> = Vec::new();
+    let (name, input) = first;
+    parts.push(shards::read_part(&name, input)?);
+    for path in &a.parts[1..] {
+        let (name, input) = open_part(path)?;
+        parts.push(shards::read_part(&name, input)?);
     }
     let n = parts.len();
     let (study, mc) = shards::merge(parts)?;
@@ -1231,7 +1728,7 @@ fn merge(a: &MergeArgs) -> anyhow::Result<()> {
     }
     eprintln!("merged {n} parts of {} runs", mc.spec.runs);
     report(to_stderr, &mc_header(&study, &mc.spec));
-    report(to_stderr, &mc_summary(&mc));
+    report(to_stderr, &mc_summary(&study, &mc));
     if a.require_all {
         require_all(&mc)?;
     }
@@ -1239,71 +1736,124 @@ fn merge(a: &MergeArgs) -> anyhow::Result<()> {
 }
 
 fn tradeoff(a: &TradeoffArgs) -> anyhow::Result<()> {
-    let base = a.source.load_arm("tradeoff")?;
-    if a.stiffness.is_empty() {
+    let n = a.source.joints()?;
+    ofpid_setup::dispatch_joints!(n, tradeoff_joints(a), bad_joints(n))
+}
+
+/// The wished stiffness of each row: `--stiffness` (a number for every joint, or one per
+/// joint), or by default joint 1 at 155 ... 3000 N m/rad and the others at the paper's 155.
+fn tradeoff_rows<const N: usize>(a: &TradeoffArgs) -> anyhow::Result<Vec<Vector<N>>> {
+    let Some(rows) = &a.stiffness else {
+        return Ok(DEFAULT_TRADEOFF
+            .iter()
+            .map(|&k1| Vector::<N>::from_fn(|j, _| if j == 0 { k1 } else { 155.0 }))
+            .collect());
+    };
+    if rows.is_empty() {
         bail!("--stiffness: want at least one stiffness");
     }
-    let arm = arm_of(&base.plant.arm())?;
-    let w0 = wishes_of(&base);
+    rows.iter()
+        .map(|r| match r.0.as_slice() {
+            [k] => Ok(Vector::<N>::repeat(*k)),
+            v if v.len() == N => Ok(Vector::<N>::from_column_slice(v)),
+            v => bail!(
+                "--stiffness: {} has {} values, expected {N} (one per joint, as K1:K2:...) or one for every joint",
+                v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(":"),
+                v.len()
+            ),
+        })
+        .collect()
+}
+
+/// Joint 1's stiffness in the rows of `tradeoff` without `--stiffness` [N m/rad].
+const DEFAULT_TRADEOFF: [f64; 7] = [155.0, 500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0];
+
+fn tradeoff_joints<const N: usize>(a: &TradeoffArgs) -> anyhow::Result<()> {
+    let wished = tradeoff_rows::<N>(a)?;
+    let setup = a.source.load::<N>()?;
+    let base = setup.config();
+    let plant = setup.plant();
+    let w0 = wishes_of(base);
     let mut settings = base.simulation;
     settings.duration = a.duration;
     if let Some(h) = a.substep {
         settings = settings.fixed_rk4(h);
+        settings
+            .check_period(base.controller.sample_period)
+            .map_err(|e| Refused(format!("--substep {h}: {}", e.reason)))?;
     }
+    // refused before anything runs (the library checks it too)
+    ofpid_gains::limits::check_study(
+        "duration",
+        a.duration,
+        wished.len(),
+        &settings,
+        a.duration,
+        w0.sample_period,
+    )?;
+    let sampling = Sampling::new(91);
+    let estimate = !sampling.basis::<N>().is_certificate();
     println!(
-        "ofpid gains tradeoff: certified gains for q_d = [{:.4}, {:.4}] rad from q0 = [{:.4}, {:.4}] rad, {} s simulated on [plant] (Coulomb friction {})",
-        w0.setpoint[0],
-        w0.setpoint[1],
-        w0.initial_q[0],
-        w0.initial_q[1],
+        "ofpid gains tradeoff: {} for q_d = {} rad from q0 = {} rad, {} s simulated on [plant] (Coulomb friction {})",
+        if estimate {
+            "gains designed on sampled bounds (NOT CERTIFIED (estimate))"
+        } else {
+            "certified gains"
+        },
+        bracket(w0.setpoint.as_slice(), 4),
+        bracket(w0.initial_q.as_slice(), 4),
         a.duration,
         if base.plant.coulomb { "on" } else { "off" }
     );
-    let bar = ProgressBar::new(a.stiffness.len() as u64);
-    let wished: Vec<Vector<2>> = a
-        .stiffness
-        .iter()
-        .map(|&k1| Vector::<2>::new(k1, 155.0))
-        .collect();
-    let rows = studies::tradeoff(&arm, &w0, &wished, &settings, 91, &|| bar.inc(1));
+    let bar = ProgressBar::new(wished.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} {pos}/{len} rows designed and simulated, {elapsed} elapsed",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let rows = studies::tradeoff(plant, &w0, &wished, &settings, 91, &|| bar.inc(1));
     bar.finish_and_clear();
     let rows = rows.context("design")?;
-    println!(
-        "{:>8} {:>8} {:>8} {:>8} {:>9} {:>9} {:>8} {:>8} {:>8} {:>8} {:>5}",
-        "K1",
-        "K2",
-        "Kp1",
-        "Kp2",
-        "peak1 Nm",
-        "peak2 Nm",
-        "ts1 10m",
-        "ts2 10m",
-        "ts1 1m",
-        "ts2 1m",
-        "cert"
-    );
+    let mut head: Vec<String> = Vec::new();
+    let cols: [(&str, &str, usize); 5] = [
+        ("K", "", 8),
+        ("Kp", "", 8),
+        ("peak", " Nm", 9),
+        ("ts", " 10m", 8),
+        ("ts", " 1m", 8),
+    ];
+    for (name, unit, w) in cols {
+        for j in 1..=N {
+            head.push(format!("{:>w$}", format!("{name}{j}{unit}")));
+        }
+    }
+    head.push(format!("{:>5}", "cert"));
+    println!("{}", head.join(" "));
     let t = |x: Option<f64>| x.map_or("never".to_string(), |t| format!("{t:.2}"));
     for r in &rows {
         let (m, c) = (&r.metrics, &r.design.config);
-        println!(
-            "{:>8.0} {:>8.0} {:>8.1} {:>8.1} {:>9.0} {:>9.0} {:>8} {:>8} {:>8} {:>8} {:>5}",
-            c.kp[0] + c.ki[0],
-            c.kp[1] + c.ki[1],
-            c.kp[0],
-            c.kp[1],
-            m.peak_torque[0],
-            m.peak_torque[1],
-            t(m.settling_10mrad[0]),
-            t(m.settling_10mrad[1]),
-            t(m.settling_1mrad[0]),
-            t(m.settling_1mrad[1]),
-            if r.design.conditions.certified() {
-                "yes"
-            } else {
-                "NO"
-            }
-        );
+        let mut cells: Vec<String> = Vec::new();
+        cells.extend((0..N).map(|j| format!("{:>8.0}", c.kp[j] + c.ki[j])));
+        cells.extend((0..N).map(|j| format!("{:>8.1}", c.kp[j])));
+        cells.extend((0..N).map(|j| format!("{:>9.0}", m.peak_torque[j])));
+        cells.extend((0..N).map(|j| format!("{:>8}", t(m.settling_10mrad[j]))));
+        cells.extend((0..N).map(|j| format!("{:>8}", t(m.settling_1mrad[j]))));
+        let cert = match Verdict::of(&r.design.conditions) {
+            Verdict::Certified => "yes",
+            Verdict::Estimate => "est",
+            Verdict::Fails => "NO",
+        };
+        cells.push(format!("{cert:>5}"));
+        println!("{}", cells.join(" "));
     }
     println!("(K = Kp + Ki in N m/rad; ts = settling time in s to 0.01 / 0.001 rad; lambda is fixed by (20))");
+    if estimate {
+        println!(
+            "(est: NOT CERTIFIED (estimate): {N} joints are too many for a grid over the torus; each row meets (20)-(24) at the sampled states only ({}), which proves nothing between them)",
+            sampling.basis::<N>().label()
+        );
+    }
     Ok(())
 }

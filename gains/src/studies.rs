@@ -14,8 +14,8 @@
 use crate::design::{Design, DesignError, Wishes};
 use ofpid_core::{ConfigError, RegulatorConfig};
 use ofpid_plant::{
-    simulate, ActuatorConfig, ClosedLoop, Metrics, Plant, PlantState, SensorConfig, SimError,
-    SimSettings, Vector,
+    simulate_metrics, ActuatorConfig, ClosedLoop, Metrics, Plant, PlantState, SensorConfig,
+    SimError, SimSettings, Vector,
 };
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
@@ -30,7 +30,8 @@ pub struct ConvergenceRun<const N: usize> {
     pub converged: bool,
     /// Time after which `max_i |q_i - q_d,i| < tol` held for the rest of the run (s).
     pub settle: Option<f64>,
-    /// Largest `|q_i - q_d,i|` at the end of the run (rad).
+    /// Largest `|q_i - q_d,i|` at the end of the run (rad); infinite for a run stopped as
+    /// diverged (`[simulation] error_bound` or `max_steps`, see [`convergence_run`]).
     pub final_error: f64,
     /// Where the run ended (s): the horizon, or earlier at rest at the equilibrium.
     pub stopped_at: f64,
@@ -43,6 +44,11 @@ pub struct ConvergenceRun<const N: usize> {
 /// storing a trace. It stops early once the robot is at rest at the equilibrium, i.e.
 /// `|dq| < tol/10`, `|q'| < tol/10` rad/s and `|tau - G(q)| < 1e-3 (1 + |G(q)|)` N m on every
 /// joint: there the linearisation's exponential stability keeps it within `tol`.
+///
+/// A run that diverges (an error beyond the default `[simulation] error_bound`, more
+/// integrator steps per sample than the default `max_steps`, a state no longer finite) is
+/// not an error: it is a run that did not converge, with an infinite `final_error` and
+/// `stopped_at` the time it was stopped.
 pub fn convergence_run<P: Plant<N>, const N: usize>(
     cfg: &RegulatorConfig<N>,
     plant: P,
@@ -71,7 +77,20 @@ pub fn convergence_run<P: Plant<N>, const N: usize>(
     let mut err: f64 = f64::INFINITY;
     let mut t_end = 0.0;
     for _ in 0..=samples {
-        let x = cl.step()?;
+        let x = match cl.step() {
+            Ok(x) => x,
+            Err(SimError::Diverged { t, .. }) => {
+                return Ok(ConvergenceRun {
+                    initial,
+                    converged: false,
+                    settle: None,
+                    final_error: f64::INFINITY,
+                    stopped_at: t,
+                    peak_torque: peak,
+                });
+            }
+            Err(e) => return Err(e),
+        };
         let e = x.error().abs().max();
         err = e;
         t_end = x.t;
@@ -232,7 +251,8 @@ impl<const N: usize> MonteCarlo<N> {
 /// Runs `cfg` on `plant` from `spec.runs` random initial states ([`run_initial_state`] with
 /// the per-run seeds) in parallel on rayon's pool, each with [`convergence_run`]. `progress`
 /// is called once per finished run (from any thread). The result is the same whatever the
-/// number of threads.
+/// number of threads. A study beyond [`crate::limits::MAX_STUDY_WORK`] is refused
+/// (`montecarlo` section, `horizon` field) before any run.
 pub fn monte_carlo<P, const N: usize>(
     cfg: &RegulatorConfig<N>,
     plant: &P,
@@ -242,6 +262,26 @@ pub fn monte_carlo<P, const N: usize>(
 where
     P: Plant<N> + Clone + Send + Sync,
 {
+    let fixed = SimSettings::<N>::default().fixed_rk4(spec.substep);
+    if crate::limits::check_study(
+        "horizon",
+        spec.horizon,
+        spec.runs,
+        &fixed,
+        spec.horizon,
+        cfg.sample_period,
+    )
+    .is_err()
+    {
+        return Err(SimError::Config {
+            section: "montecarlo",
+            error: crate::scalar_error(
+                "horizon",
+                spec.horizon,
+                "runs x horizon / T x substeps per period is more than the 10^9 one study may take",
+            ),
+        });
+    }
     let runs = monte_carlo_runs(cfg, plant, spec, 0..spec.runs, progress)?;
     Ok(MonteCarlo::from_runs(*spec, runs))
 }
@@ -249,7 +289,8 @@ where
 /// The runs `indices` (each `< spec.runs`) of the study [`monte_carlo`] runs, in parallel on
 /// rayon's pool, in the order of `indices`: run `i` is the same whichever other runs are
 /// computed with it, so a study can be split over machines ([`crate::shards`]). `progress` is
-/// called once per finished run.
+/// called once per finished run. The caller checks the work of the runs it asks for
+/// ([`crate::limits::check_study`]; only it knows how many `indices` holds).
 pub fn monte_carlo_runs<P, const N: usize>(
     cfg: &RegulatorConfig<N>,
     plant: &P,
@@ -338,7 +379,9 @@ pub struct TradeoffRow<const N: usize> {
 /// Certified gains ([`crate::bounds::design_plant`] with bounds sampled on `points` per joint)
 /// for each wished stiffness, each simulated with `settings` on `plant` as given (noise-free
 /// sensor, ideal actuator), in parallel; rows in the order of `stiffness`. `progress` is called
-/// once per finished row. Any design that cannot be certified is an error.
+/// once per finished row. Any design that cannot be certified is an error, and so is a
+/// simulation that diverges. The simulations keep no trace (their metrics are computed as
+/// they run), and more work than [`crate::limits::MAX_STUDY_WORK`] is refused before any.
 pub fn tradeoff<P, const N: usize>(
     plant: &P,
     wishes: &Wishes<N>,
@@ -350,33 +393,130 @@ pub fn tradeoff<P, const N: usize>(
 where
     P: Plant<N> + Clone + Send + Sync,
 {
+    crate::limits::check_study(
+        "duration",
+        settings.duration,
+        stiffness.len(),
+        settings,
+        settings.duration,
+        wishes.sample_period,
+    )?;
     stiffness
         .par_iter()
         .map(|k| {
             let mut w = *wishes;
             w.stiffness = Some(*k);
             let (_, design) = crate::bounds::design_plant(plant, &w, points)?;
-            let r = simulate(
+            let metrics = simulate_metrics(
                 &design.config,
                 plant.clone(),
                 &SensorConfig::default(),
                 &ActuatorConfig::default(),
                 settings,
+                &|_| (),
             )?;
             progress();
             Ok(TradeoffRow {
                 stiffness: *k,
                 design,
-                metrics: r.metrics,
+                metrics,
             })
         })
         .collect()
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::bounds::paper_arm_without_coulomb;
+    use crate::sampling::Evidence;
+    use ofpid_plant::{ChainSpec, UrdfChain, UrdfPlant};
+
+    /// The first three joints of plant-model/data/six.urdf (a made-up arm, every joint
+    /// damped), without Coulomb friction.
+    pub(crate) fn three_joint_plant() -> UrdfPlant<3> {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../plant-model/data/six.urdf");
+        let spec = ChainSpec {
+            base: None,
+            tip: Some("l2".to_string()),
+        };
+        UrdfPlant::<3>::new(&UrdfChain::from_file(path, &spec).unwrap()).unwrap()
+    }
+
+    /// Gains for [`three_joint_plant`] designed on sampled bounds (three joints: an estimate).
+    pub(crate) fn three_joint_gains() -> RegulatorConfig<3> {
+        let plant = three_joint_plant();
+        let mut w = Wishes::new(Vector::<3>::new(0.3, -0.2, 0.4), Vector::<3>::repeat(1.0));
+        w.stiffness = Some(Vector::<3>::repeat(80.0));
+        let (_, d) = crate::bounds::design_plant(&plant, &w, 91).unwrap();
+        assert_eq!(d.conditions.evidence, Evidence::Estimate);
+        d.config
+    }
+
+    #[test]
+    fn monte_carlo_of_three_joints_draws_three_joint_states_on_any_thread_count() {
+        let plant = three_joint_plant();
+        let cfg = three_joint_gains();
+        let spec = MonteCarloSpec {
+            runs: 4,
+            seed: 5,
+            max_speed: 2.0,
+            horizon: 1.0,
+            ..MonteCarloSpec::default()
+        };
+        let on = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| monte_carlo(&cfg, &plant, &spec, &|| ()).unwrap())
+        };
+        let one = on(1);
+        assert_eq!(one, on(2));
+        assert_eq!(one.runs.len(), 4);
+        for (i, r) in one.runs.iter().enumerate() {
+            assert_eq!(r.seed, run_seed(5, i));
+            let x = r.result.initial;
+            assert_eq!(x, run_initial_state::<3>(r.seed, 2.0));
+            assert!(x
+                .q
+                .iter()
+                .all(|q| (-std::f64::consts::PI..std::f64::consts::PI).contains(q)));
+            assert!(x.dq.iter().all(|v| v.abs() <= 2.0));
+            // one second of a slow integral: a finite error and a torque were computed
+            assert!(r.result.final_error.is_finite() && r.result.peak_torque > 0.0);
+        }
+        // three joints of one seed are three draws, not two padded
+        assert_ne!(one.runs[0].result.initial.q[2], 0.0);
+        assert_ne!(one.runs[0].result.initial.q, one.runs[1].result.initial.q);
+    }
+
+    #[test]
+    fn tradeoff_of_three_joints_gives_rows_on_sampled_bounds() {
+        let plant = three_joint_plant();
+        let w = Wishes::new(Vector::<3>::new(0.3, -0.2, 0.4), Vector::<3>::repeat(1.0));
+        let wished = [
+            Vector::<3>::repeat(60.0),
+            Vector::<3>::new(60.0, 90.0, 120.0),
+        ];
+        let settings = SimSettings::<3> {
+            duration: 1.0,
+            ..SimSettings::default()
+        };
+        let rows = tradeoff(&plant, &w, &wished, &settings, 91, &|| ()).unwrap();
+        assert_eq!(rows.len(), 2);
+        for (r, k) in rows.iter().zip(&wished) {
+            assert_eq!(r.stiffness, *k);
+            assert_eq!(r.design.conditions.evidence, Evidence::Estimate);
+            let c = &r.design.config;
+            // the stiffness is the wish, or raised where (23)/(24) force it
+            for j in 0..3 {
+                assert!(c.kp[j] + c.ki[j] >= k[j] - 1e-9, "{r:?}");
+            }
+            assert!(r.metrics.peak_torque.iter().all(|t| *t > 0.0));
+        }
+        assert_ne!(rows[0].design.config.kp, rows[1].design.config.kp);
+    }
 
     #[test]
     fn convergence_run_converges_and_does_not_depend_on_the_substep() {
