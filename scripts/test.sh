@@ -8,7 +8,8 @@
 #    the accuracy of the law's power against mpmath (scripts/test-pow.sh, which makes the .venv)
 # 4. the FMU tests with outside importers: FMPy validate/simulate, FMU2Slave, SSP, libcosim
 #    (scripts/test-fmu.sh, which makes the .venv)
-# 5. the URDF plant against Pinocchio (scripts/test-urdf.sh)
+# 5. the URDF plant against Pinocchio (scripts/test-urdf.sh); the sampled-data analysis of
+#    `ofpid gains` against Pinocchio, SciPy and NumPy (scripts/test-sampled.sh)
 # 6. the SocketCAN tests on vcan: natively, or in a user-mode-linux guest (scripts/test-vcan.sh)
 # Each step stops the run on failure; nothing is skipped.
 set -euo pipefail
@@ -39,6 +40,9 @@ bash scripts/test-fmu.sh
 
 step "the URDF plant against Pinocchio"
 bash scripts/test-urdf.sh
+
+step "the sampled-data analysis against Pinocchio, SciPy and NumPy"
+bash scripts/test-sampled.sh
 
 step "SocketCAN tests on vcan"
 bash scripts/test-vcan.sh

@@ -463,6 +463,8 @@ impl<const N: usize> SampledPoint<N> {
 /// The sampled-data analysis of a set of gains on a robot (see the module documentation).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SampledAnalysis<const N: usize> {
+    /// The regulator analysed (gains, `T`, discretisation).
+    pub regulator: RegulatorConfig<N>,
     /// The configured sample period `T` (s).
     pub sample_period: f64,
     /// Samples between a measurement and the torque it gives (the bus's delay).
@@ -576,6 +578,7 @@ pub fn analyse<P: Plant<N> + ?Sized, const N: usize>(
         });
     }
     Ok(SampledAnalysis {
+        regulator: *cfg,
         sample_period: cfg.sample_period,
         delay_samples: delay,
         discretisation: cfg.discretisation,
