@@ -1300,7 +1300,27 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
         }
         Err(e) => return Err(anyhow::Error::new(e).context("design")),
     };
-    let text = design_toml(base, &chosen, &basis, limit);
+    // a URDF named relative to the input file must still load from where the output goes
+    let mut written = base.clone();
+    if let (Some(out), Some(u)) = (&a.out, base.plant.urdf.as_ref().filter(|u| u.is_relative())) {
+        let input_dir = a
+            .source
+            .source
+            .config
+            .as_deref()
+            .and_then(Path::parent)
+            .map_or_else(|| PathBuf::from("."), Path::to_path_buf);
+        let out_dir = out.parent().filter(|p| !p.as_os_str().is_empty());
+        let same = |a: &Path, b: &Path| match (a.canonicalize(), b.canonicalize()) {
+            (Ok(a), Ok(b)) => a == b,
+            _ => false,
+        };
+        if !same(&input_dir, out_dir.unwrap_or(Path::new("."))) {
+            let full = input_dir.join(u);
+            written.plant.urdf = Some(full.canonicalize().unwrap_or(full));
+        }
+    }
+    let text = design_toml(&written, &chosen, &basis, limit);
     match &a.out {
         Some(p) => {
             let mut o = crate::output::Output::create(&crate::output::Target::File(p.clone()))?;
@@ -1329,11 +1349,12 @@ fn candidate_words<const N: usize>(c: &Candidate<N>, limit: Option<Vector<N>>) -
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "  Kp = [{}], Ki = [{}], Kd = [{}], A = B = [{}] (stiffness x {}, damping ratio x {})",
+        "  Kp = [{}], Ki = [{}], Kd = [{}], A = B = [{}], lambda = {} (stiffness x {}, damping ratio x {})",
         list(k.kp.as_slice(), Some(3)),
         list(k.ki.as_slice(), Some(3)),
         list(k.kd.as_slice(), Some(3)),
         list(k.a.as_slice(), Some(1)),
+        k.lambda,
         c.softening.0,
         c.softening.1
     );
