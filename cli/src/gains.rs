@@ -24,8 +24,14 @@
 //! `--config FILE` (its settings change the preset), `--set SECTION.FIELD=VALUE`, then
 //! `--coulomb`/`--no-coulomb` and `--qd Q1,Q2,...` (one value per joint).
 //!
+//! * `ofpid gains sampled`: the loop as it runs, sampled at `T` (linearised, local): the
+//!   spectral radius per configuration and the largest stable `T` (`--json` for all figures).
+//!
 //! The conditions are those of the continuous-time proof: no Coulomb friction, no torque
-//! clamping. See `docs/gains.md` for the finding on the paper's own example.
+//! clamping. `check` adds the sampled-data analysis at `T` and simulations at `T` with the
+//! torque limits on; `design` returns only gains stable at `T` and within the limits on the
+//! configured move (`cli/src/sampled.rs`, `ofpid_gains::{sampled, period}`). See
+//! `docs/gains.md` for the finding on the paper's own example.
 //!
 //! All the computing is in `ofpid-gains`; this module parses, calls it and prints.
 //! Exit status of `check`: 0 certified, 1 not certified (the table is still printed), 2 error,
@@ -118,13 +124,22 @@ const CHECK_EXIT: &str =
 torus is cheap (two joints at --points 181) the bounds are proven (grid values plus margins from \
 derivative bounds); for more joints they are the worst of --samples random states on the whole \
 torus (seed --seed), refined by a local search, an estimate that is not a certificate: the verdict \
-then reads NOT CERTIFIED (estimate).\n\nExit status: 0 if the gains are \
-certified (YES), 1 if a condition fails (NO; the table is still printed), 2 on an error (bad \
+then reads NOT CERTIFIED (estimate). The conditions are for the continuous-time loop: the check \
+then analyses the loop as it runs, sampled at T with the torque held and the bus's delay, \
+linearised at q_d (local), and simulates it at T with the torque limits on from the configured \
+start and --starts seeded random ones (evidence). YES needs the proven conditions and local \
+stability at T, and no diverging run.\n\nExit status: 0 if the gains are \
+certified (YES), 1 if a condition fails or the loop is unstable at T (NO; the table is still printed), 2 on an error (bad \
 configuration, unreadable file, bad flag value), 3 if every condition holds at the sampled states \
 but the bounds are an estimate (NOT CERTIFIED).";
 
 /// `ofpid gains design --help`: the exit statuses.
-const DESIGN_EXIT: &str = "Exit status: 0 with certified gains; 3 with gains designed on sampled \
+const DESIGN_EXIT: &str = "The design is for the T it will run at: of at most 14 candidate \
+designs (the wished one first, then the lightest joints' Kp lowered first, a smaller Kd, a softer \
+stiffness) the first is returned whose sampled-data loop is stable at T with the largest stable T \
+at least --period-margin times T, and whose configured move, simulated at T with the torque \
+limits on, never reaches a limit (and meets --settle). T and the limits are kept in the output.\n\n\
+Exit status: 0 with certified gains; 3 with gains designed on sampled \
 bounds (more joints than a grid affords: the TOML says NOT CERTIFIED (estimate)); 1 if no gains can be designed \
 (the reason is printed, e.g. a joint without viscous damping, for which condition (20) never holds), \
 if a --settle target is not met in simulation by any of the (at most 8) designs tried (the \

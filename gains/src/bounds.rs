@@ -105,7 +105,10 @@ pub struct GravityGradient<const N: usize> {
 /// `dG/dq(q)` (N m/rad) by central differences of `G` with step `GRADIENT_STEP`, made
 /// symmetric (it is the Hessian of `U`). With `U` of degree `p_k` in `q_k` the truncation error
 /// of entry `(j, k)` is at most `h^2/6 p_k^3 p_j (max U - min U)/2` (Taylor and Bernstein).
-pub fn gravity_jacobian<P: Plant<N>, const N: usize>(plant: &P, q: &Vector<N>) -> Matrix<N> {
+pub fn gravity_jacobian<P: Plant<N> + ?Sized, const N: usize>(
+    plant: &P,
+    q: &Vector<N>,
+) -> Matrix<N> {
     let h = GRADIENT_STEP;
     let mut j = Matrix::<N>::zeros();
     for k in 0..N {

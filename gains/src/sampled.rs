@@ -52,19 +52,9 @@ pub struct Linearisation<const N: usize> {
 
 impl<const N: usize> Linearisation<N> {
     /// `M`, `D` and `G` from the plant at `q`; `K_g` by central differences of `G`
-    /// (step 1e-6 rad; the error is of order 1e-12 relative for smooth gravity), symmetrised.
+    /// ([`crate::bounds::gravity_jacobian`]), symmetrised.
     pub fn of<P: Plant<N> + ?Sized>(plant: &P, q: &Vector<N>) -> Self {
-        let h = 1e-6;
-        let mut kg = Matrix::<N>::zeros();
-        for j in 0..N {
-            let mut up = *q;
-            let mut down = *q;
-            up[j] += h;
-            down[j] -= h;
-            let dg = (plant.gravity(&up) - plant.gravity(&down)) / (2.0 * h);
-            kg.set_column(j, &dg);
-        }
-        let kg = 0.5 * (kg + kg.transpose());
+        let kg = crate::bounds::gravity_jacobian(plant, q);
         Self {
             q: *q,
             mass: plant.mass_matrix(q),
@@ -155,6 +145,18 @@ fn check_config<const N: usize>(cfg: &RegulatorConfig<N>) -> Result<f64, Sampled
     Ok(sat.max_slope())
 }
 
+/// The torque deviation of a sample from the loop's state `[e, e', w, j, ...]` (`size`
+/// columns): `u = -(Kp + Ki) e - Ki j - Kd (w + B e)`.
+fn torque_row<const N: usize>(cfg: &RegulatorConfig<N>, size: usize) -> DMatrix<f64> {
+    let mut f = DMatrix::<f64>::zeros(N, size);
+    for i in 0..N {
+        f[(i, i)] = -(cfg.kp[i] + cfg.ki[i]) - cfg.kd[i] * cfg.b[i];
+        f[(i, 2 * N + i)] = -cfg.kd[i];
+        f[(i, 3 * N + i)] = -cfg.ki[i];
+    }
+    f
+}
+
 /// The discrete closed loop at the regulator's `sample_period`, linearised at `lin`, with the
 /// torque applied `delay` samples after its measurement (0: within the same period).
 pub fn closed_loop_matrix<const N: usize>(
@@ -169,12 +171,7 @@ pub fn closed_loop_matrix<const N: usize>(
     let d = delay as usize;
     let size = closed_loop_size::<N>(delay);
     // u = F z: the torque deviation computed at this sample
-    let mut f = DMatrix::<f64>::zeros(N, size);
-    for i in 0..N {
-        f[(i, i)] = -(cfg.kp[i] + cfg.ki[i]) - cfg.kd[i] * cfg.b[i];
-        f[(i, 2 * N + i)] = -cfg.kd[i];
-        f[(i, 3 * N + i)] = -cfg.ki[i];
-    }
+    let f = torque_row(cfg, size);
     let mut m = DMatrix::<f64>::zeros(size, size);
     // plant: x+ = Ad x + Bd u_applied, u_applied = u(k) (delay 0) or the oldest buffered one
     m.view_mut((0, 0), (2 * N, 2 * N)).copy_from(&ad);
@@ -224,12 +221,7 @@ pub fn continuous_abscissa<const N: usize>(
     let slope = check_config(cfg)?;
     let (ac, bc) = plant_matrices(lin)?;
     let size = 4 * N;
-    let mut f = DMatrix::<f64>::zeros(N, size);
-    for i in 0..N {
-        f[(i, i)] = -(cfg.kp[i] + cfg.ki[i]) - cfg.kd[i] * cfg.b[i];
-        f[(i, 2 * N + i)] = -cfg.kd[i];
-        f[(i, 3 * N + i)] = -cfg.ki[i];
-    }
+    let f = torque_row(cfg, size);
     let mut m = DMatrix::<f64>::zeros(size, size);
     m.view_mut((0, 0), (2 * N, 2 * N)).copy_from(&ac);
     let bf = &bc * &f;

@@ -102,7 +102,7 @@ fn six_joint_check_and_design_are_labelled_estimates() {
     assert_eq!(bracket_after(&out, "spread of G = [").len(), 6, "{out}");
     assert!(out.contains("(23)/(24) for q_d = [0.2000, 0.4000, -0.5000, 0.3000, 0.2000, -0.1000] rad over all dq (sampled estimate, NOT a certificate"), "{out}");
     assert!(
-        out.contains("certified (primary reading: (22) factor 4, (23) with 1/4): NO (a condition fails; some figures are sampled estimates)"),
+        out.contains("continuous-time conditions (primary reading: (22) factor 4, (23) with 1/4): NO (a condition fails; some figures are sampled estimates)"),
         "{out}"
     );
     assert!(!out.contains("): YES"), "{out}");
@@ -273,7 +273,7 @@ fn the_arm_as_a_urdf_is_certified_on_the_grid_like_the_arm() {
         &dir,
         0,
     );
-    assert!(stderr(&designed).is_empty(), "{}", stderr(&designed));
+    assert_eq!(stderr(&designed), "ofpid gains design: wrote arm.toml\n");
     let arm = stdout(&run_expecting(
         &["gains", "check", "--config", "arm.toml"],
         &dir,
@@ -682,7 +682,7 @@ fn one_joint_of_a_urdf_is_certified_on_its_grid() {
         &dir,
         0,
     );
-    assert!(stderr(&d).is_empty(), "{}", stderr(&d));
+    assert_eq!(stderr(&d), "ofpid gains design: wrote d1.toml\n");
     let toml = std::fs::read_to_string(dir.join("d1.toml")).unwrap();
     assert!(
         toml.starts_with("# ofpid gains design: certified by conditions (20)-(24)"),

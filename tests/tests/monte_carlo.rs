@@ -199,9 +199,13 @@ fn the_designed_toml_simulates_is_certified_by_check_and_runs_a_small_montecarlo
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
-        text.contains("certified (primary reading: (22) factor 4, (23) with 1/4): YES"),
+        text.contains(
+            "continuous-time conditions (primary reading: (22) factor 4, (23) with 1/4): YES"
+        ),
         "{text}"
     );
+    // and sampled at its T of 1 ms the loop is stable: certified where it runs
+    assert!(text.contains("certified at T = 0.001 s: YES"), "{text}");
     assert!(!text.lines().any(|l| l.starts_with('(')
         && l.contains("FAILS")
         && !l.contains("with 1/2")

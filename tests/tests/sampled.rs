@@ -165,29 +165,30 @@ fn the_continuous_time_design_alone_is_reported_unstable_at_2_ms_with_the_larges
     let (kp, ki, kd, a) = (field("Kp"), field("Ki"), field("Kd"), field("A = B"));
     // the wrists carry the Kp that (24) asks of every joint: far beyond what 2 ms allows
     assert!(numbers(&kp)[5] > 100.0, "{kp}");
-    let set = |k: &str, v: &str| format!("controller.{k}={v}");
+    // the candidate's gains over the example, as `--set` arguments
+    let mut gains: Vec<String> = Vec::new();
+    for (k, v) in [("kp", &kp), ("ki", &ki), ("kd", &kd), ("a", &a), ("b", &a)] {
+        gains.push("--set".into());
+        gains.push(format!("controller.{k}={v}"));
+    }
+    gains.push("--set".into());
+    gains.push(format!("controller.lambda={lambda}"));
+    let with_gains = |head: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = head.iter().map(|s| s.to_string()).collect();
+        v.extend(gains.iter().cloned());
+        v
+    };
+    let args = with_gains(&[
+        "gains",
+        "check",
+        "--config",
+        &ur5(),
+        "--no-coulomb",
+        "--starts",
+        "0",
+    ]);
     let c = run_expecting(
-        &[
-            "gains",
-            "check",
-            "--config",
-            &ur5(),
-            "--no-coulomb",
-            "--starts",
-            "0",
-            "--set",
-            &set("kp", &kp),
-            "--set",
-            &set("ki", &ki),
-            "--set",
-            &set("kd", &kd),
-            "--set",
-            &set("a", &a),
-            "--set",
-            &set("b", &a),
-            "--set",
-            &format!("controller.lambda={lambda}"),
-        ],
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
         &dir,
         1,
     );
@@ -210,27 +211,10 @@ fn the_continuous_time_design_alone_is_reported_unstable_at_2_ms_with_the_larges
     assert!(clamped > 1500.0, "{start}");
     // below its largest stable T the same gains are stable
     let half = format!("controller.sample_period={}", 0.5 * tmax);
+    let mut args = with_gains(&["gains", "sampled", "--config", &ur5()]);
+    args.extend(["--set".to_string(), half]);
     let s = run_expecting(
-        &[
-            "gains",
-            "sampled",
-            "--config",
-            &ur5(),
-            "--set",
-            &set("kp", &kp),
-            "--set",
-            &set("ki", &ki),
-            "--set",
-            &set("kd", &kd),
-            "--set",
-            &set("a", &a),
-            "--set",
-            &set("b", &a),
-            "--set",
-            &format!("controller.lambda={lambda}"),
-            "--set",
-            &half,
-        ],
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
         &dir,
         0,
     );
