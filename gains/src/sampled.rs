@@ -704,21 +704,19 @@ pub fn simulated_run<P: Plant<N>, const N: usize>(
         ran += 1;
         // the error to the final setpoint q_d, not to the move's moving one
         let e = x.q - target;
+        // the largest error, NaN first (a NaN compares false, so it is taken as the worst)
         let (joint, worst) =
             e.iter()
                 .map(|v| v.abs())
                 .enumerate()
-                .fold(
-                    (0, 0.0f64),
-                    |(j, m), (i, v)| {
-                        if !(v <= m) {
-                            (i, v)
-                        } else {
-                            (j, m)
-                        }
-                    },
-                );
-        if !(worst <= bound) {
+                .fold((0, 0.0f64), |(j, m), (i, v)| {
+                    if v > m || v.is_nan() {
+                        (i, v)
+                    } else {
+                        (j, m)
+                    }
+                });
+        if worst.is_nan() || worst > bound {
             return SimulatedRun {
                 start,
                 outcome: RunOutcome::Diverged {
