@@ -876,6 +876,16 @@ fn bad_joints<T>(n: usize) -> anyhow::Result<T> {
 fn check_joints<const N: usize>(a: &CheckArgs) -> anyhow::Result<Verdict> {
     let setup = a.source.load::<N>()?;
     let cfg = setup.config();
+    // the simulated runs at the end: refused before anything is computed if too long
+    let d = setup.simulation().duration;
+    ofpid_gains::limits::check_study(
+        "duration",
+        d,
+        a.starts + 1,
+        setup.simulation(),
+        d,
+        cfg.controller.sample_period,
+    )?;
     let plant = setup.plant();
     let sampling = a.sampling.sampling(a.points);
     ofpid_gains::limits::check_sampling::<N>(&sampling)?;
@@ -1254,6 +1264,15 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
         settings.duration = settings.duration.max(3.0 * t);
     }
     let duration = settings.duration;
+    // bounded work: at most one simulated move per candidate, refused up front
+    ofpid_gains::limits::check_study(
+        "duration",
+        duration,
+        period::MAX_CANDIDATES,
+        &settings,
+        duration,
+        base.controller.sample_period,
+    )?;
     let start = setup.simulation().initial_q;
     let delay = setup.actuator().delay_samples;
     let (damping, order) = (w.damping_ratio, w.kp_order);

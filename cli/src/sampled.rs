@@ -160,6 +160,15 @@ pub fn runs_for<const N: usize>(
             }
         }
     }
+    // bounded work: every run is a whole simulation of `duration`
+    ofpid_gains::limits::check_study(
+        "duration",
+        duration,
+        starts + 1,
+        setup.simulation(),
+        duration,
+        cfg.sample_period,
+    )?;
     let mut from = vec![setup.simulation().initial_q];
     from.extend(random_starts::<N>(starts, seed, &limits));
     let samples = setup.samples(Some(duration)) as usize;

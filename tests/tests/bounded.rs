@@ -33,6 +33,15 @@ fn oversize_requests_are_refused_with_a_sentence_and_exit_status_2() {
             &["gains", "design", "--samples", "100000000"],
             "samples = 100000000: 1.000e8 random states",
         ),
+        // the runs simulated at T by check (1 + --starts) and design (one per candidate)
+        (
+            &["gains", "check", "--set", "simulation.duration=1e9"],
+            "duration = 1000000000: ",
+        ),
+        (
+            &["gains", "design", "--set", "simulation.duration=1e9"],
+            "duration = 1000000000: ",
+        ),
         (
             &["gains", "design", "--settle", "1e6"],
             "settle = 1000000: 2.400e10 closed-loop samples",
