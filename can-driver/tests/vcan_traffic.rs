@@ -76,6 +76,21 @@ fn foreign_frames_at_full_rate_do_not_change_the_trajectory() {
         Arc::new(AtomicU64::new(0)),
     );
     let counter = count_frames(iface, stop.clone(), seen.clone());
+    // The flood first: the counting socket is an observer that can drop frames when the host
+    // is loaded, so the foreign traffic is established before the run, not inferred from a
+    // count taken during it. A one-second lock-step run of two joints logs about 5000 frames
+    // (SYNC, RPDOs, TPDOs, heartbeats, the boot); wait for more foreign ones than that
+    // (bounded: cangen makes thousands a second even on a loaded guest).
+    const FLOOD: u64 = 12_000;
+    let waited = std::time::Instant::now();
+    while seen.load(Ordering::Relaxed) < FLOOD && waited.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let before = seen.load(Ordering::Relaxed);
+    assert!(
+        before >= FLOOD,
+        "the generators made only {before} frames before the run: is cangen running?"
+    );
     let vd = Virtual::start(&setup, iface, FaultPlan::default(), false);
     let run = drive(&setup, iface, true, Some(1.0), &dir);
     vd.finish();
@@ -86,12 +101,15 @@ fn foreign_frames_at_full_rate_do_not_change_the_trajectory() {
     }
     assert_eq!(run.outcome, Outcome::Completed);
     let foreign = seen.load(Ordering::Relaxed);
+    let during = foreign - before;
     let log = read_log(&run.log);
-    eprintln!("{foreign} foreign frames seen by an unfiltered socket (a lower bound), {} frames in the driver's log", log.len());
+    eprintln!("{foreign} foreign frames seen by an unfiltered socket ({during} during the run; a lower bound, it may drop under load), {} frames in the driver's log", log.len());
     assert!(
         foreign > log.len() as u64,
         "the generators did not outnumber the driver's own traffic: {foreign} foreign frames"
     );
+    // the generators kept going while the driver ran
+    assert!(during > 0, "no foreign frame was seen during the run");
     // nothing foreign reached the driver
     assert!(
         log.iter().all(|(_, _, id, _)| OURS.contains(id)),
