@@ -1122,7 +1122,7 @@ fn design_toml<const N: usize>(
     let mut cfg = base.clone();
     cfg.controller = *c;
     // T, the torque limits and every other setting of the input are kept
-    cfg.controller.torque_limit = limit.or(base.controller.torque_limit);
+    cfg.controller.torque_limit = limit;
     let est = d.settle_estimate.max();
     if est.is_finite() {
         cfg.simulation.duration = cfg.simulation.duration.max((3.0 * est).ceil());
@@ -1202,7 +1202,6 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
         Some(t) => Some(t.joints::<N>("--torque-limit")?),
         None => None,
     };
-    w.torque_limit = wished_limit;
     w.damping_ratio = a.damping;
     w.lambda_fraction = a.lambda_fraction;
     let sampling = a.sampling.sampling(91);
@@ -1213,10 +1212,8 @@ fn design_joints<const N: usize>(a: &DesignArgs) -> anyhow::Result<ExitCode> {
         sampled::torque_limit(&setup, &base.controller),
         wished_limit,
     );
-    if let Some(l) = limit {
-        // the designer caps the stiffness by the move's first torque against these too
-        w.torque_limit = Some(l);
-    }
+    // the designer caps the stiffness by the move's first torque against these too
+    w.torque_limit = limit;
     // a settling target: the estimate tightened by simulating the nominal move, as far as
     // it goes; the period search below starts from that design
     let mut settled: Option<Design<N>> = None;

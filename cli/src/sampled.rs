@@ -137,7 +137,8 @@ pub fn runs<const N: usize>(
     runs_for(setup, cfg, starts, seed, setup.simulation().duration)
 }
 
-/// [`runs`] for `duration` (s) each instead of the configured duration.
+/// [`runs`] for `duration` (s) each instead of the configured duration. The caller checks the
+/// work against `ofpid_gains::limits` before (check and design do, before anything else).
 pub fn runs_for<const N: usize>(
     setup: &Setup<N>,
     cfg: &RegulatorConfig<N>,
@@ -160,15 +161,6 @@ pub fn runs_for<const N: usize>(
             }
         }
     }
-    // bounded work: every run is a whole simulation of `duration`
-    ofpid_gains::limits::check_study(
-        "duration",
-        duration,
-        starts + 1,
-        setup.simulation(),
-        duration,
-        cfg.sample_period,
-    )?;
     let mut from = vec![setup.simulation().initial_q];
     from.extend(random_starts::<N>(starts, seed, &limits));
     let samples = setup.samples(Some(duration)) as usize;

@@ -148,85 +148,81 @@ pub fn design_for_period<const N: usize>(
     // the stiffness the unsoftened design arrives at, scaled for the softer candidates
     let mut base_stiffness: Option<Vector<N>> = wishes.stiffness;
     for &(ks, zf, order) in &CANDIDATES {
-        {
-            progress(tried, MAX_CANDIDATES);
-            let mut w = *wishes;
-            w.damping_ratio = wishes.damping_ratio * zf;
-            w.kp_order = order;
-            if ks < 1.0 {
-                if wishes.settle.is_some() {
-                    // a softer stiffness would miss the settling target
-                    continue;
-                }
-                match base_stiffness {
-                    Some(k) => {
-                        w.stiffness = Some(k * ks);
-                        w.settle = None;
-                    }
-                    None => continue,
-                }
+        progress(tried, MAX_CANDIDATES);
+        let mut w = *wishes;
+        w.damping_ratio = wishes.damping_ratio * zf;
+        w.kp_order = order;
+        if ks < 1.0 {
+            if wishes.settle.is_some() {
+                // a softer stiffness would miss the settling target
+                continue;
             }
-            tried += 1;
-            let mut d = match design(&w) {
-                Ok(d) => d,
-                Err(e) => {
-                    first_error.get_or_insert(e);
-                    continue;
+            match base_stiffness {
+                Some(k) => {
+                    w.stiffness = Some(k * ks);
+                    w.settle = None;
                 }
-            };
-            if base_stiffness.is_none() {
-                base_stiffness = Some(d.config.kp + d.config.ki);
+                None => continue,
             }
-            d.config.torque_limit = deployment.torque_limit;
-            let analysis = analyse(&d.config)?;
-            let period_ok = analysis.stable()
-                && match analysis.largest_period() {
-                    LargestPeriod::None => false,
-                    LargestPeriod::Bounded(x) => x >= margin * t,
-                    LargestPeriod::AtLeast(_) => true,
-                };
-            let mut c = Candidate {
-                design: d,
-                analysis,
-                run: None,
-                missed: None,
-                softening: (ks, zf),
+        }
+        tried += 1;
+        let mut d = match design(&w) {
+            Ok(d) => d,
+            Err(e) => {
+                first_error.get_or_insert(e);
+                continue;
+            }
+        };
+        if base_stiffness.is_none() {
+            base_stiffness = Some(d.config.kp + d.config.ki);
+        }
+        d.config.torque_limit = deployment.torque_limit;
+        let analysis = analyse(&d.config)?;
+        let period_ok = analysis.stable()
+            && match analysis.largest_period() {
+                LargestPeriod::None => false,
+                LargestPeriod::Bounded(x) => x >= margin * t,
+                LargestPeriod::AtLeast(_) => true,
             };
-            c.missed = if !c.analysis.holds_within_limit() {
-                Some(Missed::Holding)
-            } else if !period_ok {
-                Some(Missed::Period)
+        let mut c = Candidate {
+            design: d,
+            analysis,
+            run: None,
+            missed: None,
+            softening: (ks, zf),
+        };
+        c.missed = if !c.analysis.holds_within_limit() {
+            Some(Missed::Holding)
+        } else if !period_ok {
+            Some(Missed::Period)
+        } else {
+            let run = simulate(&c.design.config);
+            let m = if run.diverged() {
+                Some(Missed::Diverges)
+            } else if run.clamped_samples > 0 {
+                Some(Missed::TorqueLimit)
             } else {
-                let run = simulate(&c.design.config);
-                let m = if run.diverged() {
-                    Some(Missed::Diverges)
-                } else if run.clamped_samples > 0 {
-                    Some(Missed::TorqueLimit)
-                } else {
-                    match (deployment.settle, &run.outcome) {
-                        (Some(target), crate::sampled::RunOutcome::Settled { at })
-                            if *at <= target =>
-                        {
-                            None
-                        }
-                        (Some(_), _) => Some(Missed::Settle),
-                        (None, _) => None,
+                match (deployment.settle, &run.outcome) {
+                    (Some(target), crate::sampled::RunOutcome::Settled { at }) if *at <= target => {
+                        None
                     }
-                };
-                c.run = Some(run);
-                m
+                    (Some(_), _) => Some(Missed::Settle),
+                    (None, _) => None,
+                }
             };
-            if c.missed.is_none() {
-                return Ok(PeriodDesign { chosen: c, tried });
-            }
-            // closer = a later requirement missed; ties keep the earlier (stiffer) candidate
-            let closer = match &best {
-                None => true,
-                Some(b) => c.missed > b.missed,
-            };
-            if closer {
-                best = Some(c);
-            }
+            c.run = Some(run);
+            m
+        };
+        if c.missed.is_none() {
+            return Ok(PeriodDesign { chosen: c, tried });
+        }
+        // closer = a later requirement missed; ties keep the earlier (stiffer) candidate
+        let closer = match &best {
+            None => true,
+            Some(b) => c.missed > b.missed,
+        };
+        if closer {
+            best = Some(c);
         }
     }
     match best {

@@ -574,7 +574,8 @@ pub fn analyse<P: Plant<N> + ?Sized, const N: usize>(
         sample_period: cfg.sample_period,
         delay_samples: delay,
         discretisation: cfg.discretisation,
-        holding_torque: Linearisation::of(plant, &qd).gravity,
+        // points[0] is q_d
+        holding_torque: points[0].linearisation.gravity,
         torque_limit,
         points,
     })
